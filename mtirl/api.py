@@ -1,0 +1,311 @@
+"""The contracts a plugin sees: suites, algorithms, policies, specs and batch types.
+
+Data flows one way. A :class:`Suite` makes batched environments and experts; the runner collects
+:class:`Trajectories` with an algorithm's :class:`Policy`; the :class:`Algorithm` updates its
+reward model and its generator from expert and generated trajectories; the runner evaluates and
+records. Algorithms never step environments and never write files.
+
+Every policy and discriminator takes a context vector ``c`` beside the state. For task-conditioned
+methods ``c`` is the task one-hot; for latent-code methods (InfoGAIL) it is the code.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtirl.errors import BatchShapeError
+
+API_VERSION = "0.1"
+"""Bumped whenever a contract below changes incompatibly."""
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task of a suite."""
+
+    name: str
+    """Short identifier, used in metric keys (``eval/<name>/success``)."""
+    index: int
+    """Position in the suite's task list; the task one-hot has a 1 here."""
+    color: tuple[int, int, int]
+    """RGB used to draw the task everywhere (recordings, plots)."""
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    """What an algorithm needs to know about a suite to build its networks."""
+
+    name: str
+    tasks: tuple[TaskSpec, ...]
+    observation_space: gym.spaces.Box
+    action_space: gym.spaces.Discrete | gym.spaces.Box
+    horizon: int
+
+    def __post_init__(self) -> None:
+        if not self.tasks:
+            raise ValueError("a suite needs at least one task")
+        for i, task in enumerate(self.tasks):
+            if task.index != i:
+                raise ValueError(f"task {task.name!r} has index {task.index}, expected {i}")
+        if len(self.observation_space.shape) != 1:
+            raise ValueError(f"observations must be flat vectors, got {self.observation_space.shape}")
+
+    @property
+    def n_tasks(self) -> int:
+        return len(self.tasks)
+
+    @property
+    def discrete(self) -> bool:
+        return isinstance(self.action_space, gym.spaces.Discrete)
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.observation_space.shape[0])
+
+    @property
+    def action_dim(self) -> int:
+        """Number of actions (discrete) or the action vector's length (continuous)."""
+        if isinstance(self.action_space, gym.spaces.Discrete):
+            return int(self.action_space.n)
+        return int(np.prod(self.action_space.shape))
+
+    def task(self, name: str) -> TaskSpec:
+        for t in self.tasks:
+            if t.name == name:
+                return t
+        raise KeyError(f"no task {name!r} in suite {self.name!r}")
+
+
+def _check(name: str, x: torch.Tensor, shape: tuple[int | None, ...], dtype: torch.dtype) -> None:
+    if x.dtype != dtype:
+        raise BatchShapeError(f"{name} has dtype {x.dtype}, expected {dtype}")
+    if x.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
+        raise BatchShapeError(f"{name} has shape {tuple(x.shape)}, expected {shape}")
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """N episodes collected in lock-step, time-major, padded to T = the suite's horizon.
+
+    Terminal handling is explicit. When an episode reaches a terminal state before T, the
+    remaining steps are filled according to the run's ``terminal`` mode: in ``absorbing`` mode
+    (default) with the absorbing state (``absorbing`` True, obs zeros, action 0) that the
+    learner values like any other state, so no reward stops at the goal; in ``goal_row`` mode with
+    one more (goal state, action) row and then nothing; in ``none`` mode with nothing.
+
+    Fields (T = horizon, N = episodes, d = observation size, k = context size):
+        obs: float32 [T+1, N, d], the state at each step; ``obs[T]`` bootstraps the last value.
+        actions: int64 [T, N] (discrete) or float32 [T, N, a] (continuous).
+        task: int64 [N], the task of each episode.
+        context: float32 [N, k], the context c the policy was given.
+        valid: bool [T, N], step t is data (the agent acted or sat in the absorbing state).
+        absorbing: bool [T+1, N], state t is the absorbing state.
+        done: bool [T, N], the episode ends after step t with nothing to bootstrap.
+        reward: float32 [T, N], the suite's true reward (0 where not valid).
+        success: bool [N], the episode achieved its task.
+        length: int64 [N], environment steps taken.
+    """
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    task: torch.Tensor
+    context: torch.Tensor
+    valid: torch.Tensor
+    absorbing: torch.Tensor
+    done: torch.Tensor
+    reward: torch.Tensor
+    success: torch.Tensor
+    length: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.obs.dim() != 3:
+            raise BatchShapeError(f"obs must be [T+1, N, d], got shape {tuple(self.obs.shape)}")
+        t1, n, d = self.obs.shape
+        t = t1 - 1
+        _check("obs", self.obs, (t1, n, d), torch.float32)
+        if self.actions.dtype == torch.int64:
+            _check("actions", self.actions, (t, n), torch.int64)
+        else:
+            _check("actions", self.actions, (t, n, None), torch.float32)
+        _check("task", self.task, (n,), torch.int64)
+        _check("context", self.context, (n, None), torch.float32)
+        for name in ("valid", "done"):
+            _check(name, getattr(self, name), (t, n), torch.bool)
+        _check("absorbing", self.absorbing, (t1, n), torch.bool)
+        _check("reward", self.reward, (t, n), torch.float32)
+        _check("success", self.success, (n,), torch.bool)
+        _check("length", self.length, (n,), torch.int64)
+
+    @property
+    def horizon(self) -> int:
+        return self.obs.shape[0] - 1
+
+    @property
+    def n_episodes(self) -> int:
+        return self.obs.shape[1]
+
+    @property
+    def acted(self) -> torch.Tensor:
+        """bool [T, N]: steps where the agent chose an action in a real (non-absorbing) state."""
+        return self.valid & ~self.absorbing[:-1]
+
+    @property
+    def env_steps(self) -> int:
+        """Environment transitions in the batch (absorbing padding and extra goal rows excluded)."""
+        return int(self.length.sum())
+
+    def select(self, episodes: torch.Tensor) -> Trajectories:
+        """The sub-batch of the given episode indices (or boolean mask)."""
+        return Trajectories(
+            obs=self.obs[:, episodes], actions=self.actions[:, episodes], task=self.task[episodes],
+            context=self.context[episodes], valid=self.valid[:, episodes],
+            absorbing=self.absorbing[:, episodes], done=self.done[:, episodes],
+            reward=self.reward[:, episodes], success=self.success[episodes],
+            length=self.length[episodes],
+        )
+
+    def with_context(self, context: torch.Tensor) -> Trajectories:
+        return dataclasses.replace(self, context=context)
+
+    def to_numpy(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name).numpy() for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_numpy(cls, arrays: Mapping[str, np.ndarray]) -> Trajectories:
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in arrays]
+        if missing:
+            raise BatchShapeError(f"trajectory arrays lack {', '.join(missing)}")
+        return cls(**{f.name: torch.from_numpy(np.array(arrays[f.name]))
+                      for f in dataclasses.fields(cls)})
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Something that acts: actions for a batch of states given their contexts."""
+
+    def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        """obs [N, d] float32, context [N, k] float32 -> actions [N] int64 or [N, a] float32."""
+        ...
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A suite's 2-D arena, drawn under evaluation rollouts in recordings.
+
+    Coordinates are the suite's own (grid cells, metres); y points up.
+    """
+
+    bounds: tuple[float, float, float, float]
+    """(x_min, y_min, x_max, y_max)."""
+    obstacles: np.ndarray
+    """float [M, 4]: (x_min, y_min, width, height) of each obstacle box."""
+    targets: np.ndarray
+    """float [n_tasks, 2]: each task's goal position."""
+    target_radius: float = 0.3
+
+
+@dataclass(frozen=True)
+class ValueMapSpec:
+    """States on a regular 2-D lattice at which to draw V(s, c) as an image."""
+
+    obs: np.ndarray
+    """float32 [H * W, d]: observation of each lattice cell (row-major, row 0 at the top)."""
+    mask: np.ndarray
+    """bool [H, W]: cells that are real states (obstacles are False)."""
+
+
+class Suite(abc.ABC):
+    """A family of tasks sharing observation and action spaces.
+
+    Subclasses set ``Config`` (a frozen dataclass; see :mod:`mtirl.config`) and ``spec``.
+    """
+
+    Config: ClassVar[type]
+    spec: SuiteSpec
+
+    def __init__(self, config: Any) -> None:
+        self.config = config
+
+    @abc.abstractmethod
+    def make_env(self, envs_per_task: int, seed: int) -> gym.vector.VectorEnv:
+        """A batched environment over all tasks, ``envs_per_task`` copies of each.
+
+        Follows gymnasium's vector-env API with ``autoreset_mode`` DISABLED: after an episode ends,
+        its slot ignores actions until the next ``reset``. It has an attribute ``task_ids``
+        (int64 [num_envs]); ``info["success"]`` (bool [num_envs]) says whether each episode has
+        achieved its task so far, and ``info["position"]`` (float [num_envs, 2]) gives the
+        positions drawn in the scene. Rewards are the suite's true reward.
+        """
+
+    @abc.abstractmethod
+    def expert(self) -> Policy:
+        """The demonstrator: acts for any task, given the task one-hot as context."""
+
+    def scene(self) -> Scene | None:
+        """The arena to draw rollouts in, or None."""
+        return None
+
+    def value_map(self) -> ValueMapSpec | None:
+        """Lattice states for value-function images, or None when the state space is not 2-D."""
+        return None
+
+    def reset_options_all_starts(self) -> tuple[int, dict[str, Any]] | None:
+        """(envs_per_task, reset options) that start one episode from every start state, if finite."""
+        return None
+
+
+@dataclass(frozen=True)
+class AlgorithmContext:
+    """What the runner tells an algorithm when it builds it."""
+
+    spec: SuiteSpec
+    seed: int
+    total_iterations: int
+
+
+class Algorithm(abc.ABC):
+    """An imitation learner. Subclasses set ``Config``, a frozen dataclass of its settings."""
+
+    Config: ClassVar[type]
+
+    def __init__(self, ctx: AlgorithmContext, config: Any) -> None:
+        self.ctx = ctx
+        self.spec = ctx.spec
+        self.config = config
+
+    @abc.abstractmethod
+    def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
+        """One training iteration; returns metrics named ``group/name`` (``disc/loss``...)."""
+
+    @abc.abstractmethod
+    def policy(self) -> Policy:
+        """The current generator."""
+
+    def context(self, task: torch.Tensor) -> torch.Tensor:
+        """The context vector c given to the policy for episodes of these tasks (default: one-hot)."""
+        return torch.nn.functional.one_hot(task, self.spec.n_tasks).to(torch.float32)
+
+    @abc.abstractmethod
+    def reward(self, obs: torch.Tensor, actions: torch.Tensor, context: torch.Tensor,
+               absorbing: torch.Tensor) -> torch.Tensor:
+        """The learned reward r(s, a, c) for flat batches (obs [B, d], ..., absorbing [B])."""
+
+    def value(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor | None:
+        """V(s, c) [B] for value maps, or None if the algorithm has no value function."""
+        return None
+
+    @abc.abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue training: networks, optimisers, schedule position."""
+
+    @abc.abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...

@@ -1,0 +1,84 @@
+"""Expert demonstrations: generated with a suite's expert, cached as ``.npz`` (no pickles)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mtirl.api import Suite, Trajectories
+from mtirl.config import to_dict
+from mtirl.errors import MtirlError
+from mtirl.rollout import TerminalMode, collect
+
+FORMAT = 1
+
+
+def cache_dir() -> Path:
+    """``$MTIRL_CACHE`` if set, else ``~/.cache/mtirl``."""
+    root = os.environ.get("MTIRL_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "mtirl"
+
+
+def demo_key(suite: Suite, per_task: int, seed: int, terminal: str) -> dict[str, Any]:
+    return {"format": FORMAT, "suite": suite.spec.name, "suite_config": to_dict(suite.config),
+            "per_task": per_task, "seed": seed, "terminal": terminal}
+
+
+def demo_path(suite: Suite, per_task: int, seed: int, terminal: str) -> Path:
+    key = demo_key(suite, per_task, seed, terminal)
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:10]
+    name = f"{suite.spec.name}-{per_task}per-task-seed{seed}-{terminal}-{digest}.npz"
+    return cache_dir() / "demos" / name
+
+
+def make_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -> Trajectories:
+    """`per_task` expert episodes of every task from the suite's random starts."""
+    env = suite.make_env(per_task, seed)
+    try:
+        task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+        context = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
+        return collect(env, suite.expert(), context, horizon=suite.spec.horizon, terminal=terminal,
+                       deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed)
+    finally:
+        env.close()
+
+
+def save_demos(path: Path, demos: Trajectories, key: dict[str, Any]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as fh:
+        np.savez_compressed(fh, meta=np.array(json.dumps(key)), **demos.to_numpy())
+    os.replace(tmp, path)
+
+
+def load_demos(path: Path) -> tuple[Trajectories, dict[str, Any]]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise MtirlError(f"demonstration file {path} does not exist") from None
+    except Exception as exc:
+        raise MtirlError(f"demonstration file {path} is unreadable ({type(exc).__name__}: {exc})") from None
+    meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else {}
+    try:
+        return Trajectories.from_numpy(arrays), meta
+    except MtirlError as exc:
+        raise MtirlError(f"demonstration file {path} is malformed: {exc}") from None
+
+
+def get_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -> tuple[Trajectories, Path]:
+    """Load the cached demonstrations for this key, generating and caching them if absent."""
+    path = demo_path(suite, per_task, seed, terminal)
+    if path.exists():
+        demos, meta = load_demos(path)
+        if meta == demo_key(suite, per_task, seed, terminal):
+            return demos, path
+    demos = make_demos(suite, per_task, seed, terminal)
+    save_demos(path, demos, demo_key(suite, per_task, seed, terminal))
+    return demos, path

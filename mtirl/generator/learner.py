@@ -1,0 +1,155 @@
+"""The shared policy-gradient learner: a conditioned policy, a value function V_phi(s, c), GAE,
+and a TRPO (default) or PPO step. Algorithms hand it trajectories and their own rewards."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import torch
+from torch import nn
+
+from mtirl.api import SuiteSpec, Trajectories
+from mtirl.config import param
+from mtirl.generator.gae import gae
+from mtirl.generator.policies import make_policy
+from mtirl.generator.ppo import ppo_update
+from mtirl.generator.trpo import trpo_step
+from mtirl.nets import mlp, state_features
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Settings of the policy-gradient learner shared by the adversarial algorithms."""
+
+    learner: Literal["trpo", "ppo"] = param("trpo", "policy update: trpo (the paper's) or ppo")
+    hidden: tuple[int, ...] = param((128, 128), "policy hidden layer widths")
+    value_hidden: tuple[int, ...] = param((128, 32), "value-function hidden layer widths")
+    gamma: float = param(0.95, "discount factor", ge=0.0, le=1.0)
+    gae_lambda: float = param(0.97, "GAE lambda (1 = Monte-Carlo, 0 = one-step TD)", ge=0.0, le=1.0)
+    value_target: Literal["return", "reward"] = param(
+        "return", "what V_phi regresses on: the lambda-return (default) or the one-step pseudo-"
+        "reward, the paper's algorithm box read literally")
+    value_lr: float = param(1e-3, "Adam learning rate of V_phi (the paper's alpha_phi)", gt=0.0)
+    value_epochs: int = param(5, "passes over the batch per value update", ge=1)
+    value_minibatch: int = param(1024, "value minibatch size (0 = full batch)", ge=0)
+    normalize_advantages: bool = param(True, "standardise advantages per batch")
+    max_kl: float = param(0.01, "TRPO trust region: largest mean KL per step", gt=0.0)
+    cg_damping: float = param(0.1, "TRPO conjugate-gradient damping", ge=0.0)
+    cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
+    backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
+    fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
+    ppo_lr: float = param(3e-4, "PPO Adam learning rate", gt=0.0)
+    ppo_clip: float = param(0.2, "PPO ratio clip", gt=0.0)
+    ppo_epochs: int = param(4, "PPO epochs per batch", ge=1)
+    ppo_minibatch: int = param(1024, "PPO minibatch size (0 = full batch)", ge=0)
+    ppo_entropy: float = param(0.0, "PPO entropy bonus (the ERC already prices entropy)", ge=0.0)
+
+
+class ValueFunction(nn.Module):
+    """V_phi(s, c): concat(features(s), c) -> hidden -> 1. (The authors' s -> 128 plus c -> 128,
+    added, is the same first layer written as two.)"""
+
+    def __init__(self, obs_dim: int, ctx_dim: int, hidden: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + 1 + ctx_dim, hidden, 1)
+
+    def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([state_features(obs, absorbing), context], -1)).squeeze(-1)
+
+
+class PolicyGradientLearner:
+    """Owns pi_theta(a|s,c) and V_phi(s,c); :meth:`update` takes one batch and its rewards."""
+
+    def __init__(self, spec: SuiteSpec, config: GeneratorConfig, ctx_dim: int, seed: int) -> None:
+        self.spec = spec
+        self.config = config
+        self.policy = make_policy(spec, ctx_dim, config.hidden)
+        self.value = ValueFunction(spec.obs_dim, ctx_dim, config.value_hidden)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=config.value_lr)
+        self.policy_opt = (torch.optim.Adam(self.policy.parameters(), lr=config.ppo_lr)
+                           if config.learner == "ppo" else None)
+        self.rng = torch.Generator().manual_seed(seed + 7919)
+
+    def values(self, batch: Trajectories) -> torch.Tensor:
+        """V(s_t, c) for every step: [T+1, N]."""
+        ctx = batch.context.unsqueeze(0).expand(batch.obs.shape[0], -1, -1)
+        return self.value(batch.obs, batch.absorbing, ctx)
+
+    def update(self, batch: Trajectories, rewards: torch.Tensor) -> dict[str, float]:
+        """Advantages from the current V_phi (A = R + gamma V(s') - V(s), GAE-lambda), then a
+        value regression and one policy step. `rewards` is [T, N]."""
+        cfg = self.config
+        with torch.no_grad():
+            values = self.values(batch)
+        adv, returns = gae(rewards, values, batch.done, batch.valid, cfg.gamma, cfg.gae_lambda)
+        metrics = self._update_value(batch, returns if cfg.value_target == "return" else rewards)
+
+        acted = batch.acted
+        T = batch.horizon
+        obs = batch.obs[:T][acted]
+        ctx = batch.context.unsqueeze(0).expand(T, -1, -1)[acted]
+        actions = batch.actions[acted]
+        a = adv[acted]
+        if cfg.normalize_advantages and a.numel() > 1:
+            a = (a - a.mean()) / (a.std() + 1e-8)
+        if cfg.learner == "trpo":
+            metrics |= trpo_step(self.policy, obs, ctx, actions, a, max_kl=cfg.max_kl,
+                                 damping=cfg.cg_damping, cg_iters=cfg.cg_iters,
+                                 backtrack_steps=cfg.backtrack_steps,
+                                 fvp_samples=cfg.fvp_samples, generator=self.rng)
+        else:
+            assert self.policy_opt is not None
+            metrics |= ppo_update(self.policy, self.policy_opt, obs, ctx, actions, a,
+                                  clip=cfg.ppo_clip, epochs=cfg.ppo_epochs,
+                                  minibatch=cfg.ppo_minibatch, entropy_coef=cfg.ppo_entropy,
+                                  generator=self.rng)
+        with torch.no_grad():
+            metrics["gen/entropy"] = self.policy.distribution(obs, ctx).entropy().mean().item()
+        metrics["gen/advantage_std"] = adv[acted].std().item() if acted.sum() > 1 else 0.0
+        return metrics
+
+    def _update_value(self, batch: Trajectories, targets: torch.Tensor) -> dict[str, float]:
+        cfg = self.config
+        T = batch.horizon
+        valid = batch.valid
+        obs = batch.obs[:T][valid]
+        absorbing = batch.absorbing[:T][valid]
+        ctx = batch.context.unsqueeze(0).expand(T, -1, -1)[valid]
+        y = targets[valid]
+        n = y.shape[0]
+        mb = n if cfg.value_minibatch <= 0 else min(cfg.value_minibatch, n)
+        total = 0.0
+        steps = 0
+        for _ in range(cfg.value_epochs):
+            perm = torch.randperm(n, generator=self.rng)
+            for start in range(0, n, mb):
+                idx = perm[start:start + mb]
+                loss = ((self.value(obs[idx], absorbing[idx], ctx[idx]) - y[idx]) ** 2).mean()
+                self.value_opt.zero_grad()
+                loss.backward()
+                self.value_opt.step()
+                total += loss.item()
+                steps += 1
+        return {"gen/value_loss": total / max(steps, 1)}
+
+    def log_prob(self, obs: torch.Tensor, context: torch.Tensor, actions: torch.Tensor,
+                 absorbing: torch.Tensor) -> torch.Tensor:
+        """log pi(a|s,c), defined as 0 in the absorbing state (no choice is made there)."""
+        logp = self.policy.log_prob(obs, context, actions)
+        return torch.where(absorbing, torch.zeros_like(logp), logp)
+
+    def state_dict(self) -> dict[str, Any]:
+        state = {"policy": self.policy.state_dict(), "value": self.value.state_dict(),
+                 "value_opt": self.value_opt.state_dict(), "rng": self.rng.get_state()}
+        if self.policy_opt is not None:
+            state["policy_opt"] = self.policy_opt.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.value.load_state_dict(state["value"])
+        self.value_opt.load_state_dict(state["value_opt"])
+        self.rng.set_state(state["rng"])
+        if self.policy_opt is not None:
+            self.policy_opt.load_state_dict(state["policy_opt"])

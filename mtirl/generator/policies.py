@@ -1,0 +1,89 @@
+"""Context-conditioned stochastic policies pi_theta(a | s, c) with exact log-probabilities."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+from torch.distributions import Categorical, Distribution, Independent, Normal
+
+from mtirl.api import SuiteSpec
+from mtirl.nets import mlp
+
+
+class ConditionedPolicy(nn.Module):
+    """Base: a network on concat(s, c); subclasses turn its output into a distribution."""
+
+    def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Distribution:
+        raise NotImplementedError
+
+    def log_prob(self, obs: torch.Tensor, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        return self.distribution(obs, context).log_prob(actions)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        raise NotImplementedError
+
+
+class CategoricalPolicy(ConditionedPolicy):
+    """concat(s, c) -> hidden -> softmax over the discrete actions."""
+
+    def __init__(self, obs_dim: int, ctx_dim: int, n_actions: int, hidden: Sequence[int]) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + ctx_dim, hidden, n_actions)
+
+    def logits(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, context], dim=-1))
+
+    def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Categorical:
+        return Categorical(logits=self.logits(obs, context))
+
+    @torch.no_grad()
+    def act(self, obs, context, *, deterministic, generator=None):
+        logits = self.logits(obs, context)
+        if deterministic:
+            return logits.argmax(-1)
+        probs = torch.softmax(logits, -1)
+        return torch.multinomial(probs, 1, generator=generator).squeeze(-1)
+
+
+class GaussianPolicy(ConditionedPolicy):
+    """concat(s, c) -> hidden -> mean; a state-independent log standard deviation per dimension.
+
+    log pi(a|s,c) = sum_i [ -(a_i - mu_i)^2 / (2 sigma_i^2) - log sigma_i - log(2 pi) / 2 ],
+    exact (no squashing), so the AIRL-form discriminator sees the true density.
+    """
+
+    def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, hidden: Sequence[int],
+                 init_log_std: float = -0.5) -> None:
+        super().__init__()
+        self.net = mlp(obs_dim + ctx_dim, hidden, action_dim)
+        self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
+
+    def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Independent:
+        mean = self.net(torch.cat([obs, context], dim=-1))
+        return Independent(Normal(mean, self.log_std.exp().expand_as(mean)), 1)
+
+    @torch.no_grad()
+    def act(self, obs, context, *, deterministic, generator=None):
+        mean = self.net(torch.cat([obs, context], dim=-1))
+        if deterministic:
+            return mean
+        noise = torch.randn(mean.shape, generator=generator)
+        return mean + noise * self.log_std.exp()
+
+
+def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Diagonal Gaussian log density summed over the last dimension (written out for testing)."""
+    var = torch.exp(2 * log_std)
+    return (-(actions - mean) ** 2 / (2 * var) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def make_policy(spec: SuiteSpec, ctx_dim: int, hidden: Sequence[int]) -> ConditionedPolicy:
+    """A categorical policy for discrete suites, a Gaussian one for continuous suites."""
+    if spec.discrete:
+        return CategoricalPolicy(spec.obs_dim, ctx_dim, spec.action_dim, hidden)
+    return GaussianPolicy(spec.obs_dim, ctx_dim, spec.action_dim, hidden)

@@ -1,0 +1,99 @@
+"""Trust region policy optimisation (Schulman et al. 2015), one natural-gradient step.
+
+maximise_theta  L(theta) = E[ pi_theta(a|s,c) / pi_old(a|s,c) * A ]
+subject to      E[ KL(pi_old || pi_theta) ] <= max_kl
+
+The step direction x solves F x = g by conjugate gradient, with F the Fisher matrix (the KL's
+Hessian, applied as a Hessian-vector product, plus `damping` I). The full step scales x to the
+trust-region boundary, sqrt(2 max_kl / x^T F x) x; a backtracking line search halves it until the
+surrogate improves and the KL stays within max_kl, or leaves the parameters unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch.distributions import kl_divergence
+from torch.nn.utils import parameters_to_vector, vector_to_parameters
+
+from mtirl.generator.policies import ConditionedPolicy
+
+
+def conjugate_gradient(fvp: Callable[[torch.Tensor], torch.Tensor], b: torch.Tensor,
+                       iters: int, tol: float = 1e-10) -> torch.Tensor:
+    """Approximately solve F x = b."""
+    x = torch.zeros_like(b)
+    r = b.clone()
+    p = b.clone()
+    rr = r.dot(r)
+    for _ in range(iters):
+        fp = fvp(p)
+        alpha = rr / (p.dot(fp) + 1e-12)
+        x += alpha * p
+        r -= alpha * fp
+        rr_new = r.dot(r)
+        if rr_new < tol:
+            break
+        p = r + (rr_new / rr) * p
+        rr = rr_new
+    return x
+
+
+def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tensor,
+              actions: torch.Tensor, advantages: torch.Tensor, *, max_kl: float, damping: float,
+              cg_iters: int, backtrack_steps: int, backtrack_ratio: float = 0.5,
+              fvp_samples: int = 0, generator: torch.Generator | None = None) -> dict[str, float]:
+    """One TRPO update on flat batches (obs [B, d], context [B, k], actions, advantages [B]).
+
+    With `fvp_samples` > 0, Fisher-vector products use that many randomly chosen samples (the
+    usual subsampled-Fisher economy); the gradient, surrogate and KL check use the whole batch.
+    """
+    params = [p for p in policy.parameters() if p.requires_grad]
+    with torch.no_grad():
+        old_dist = policy.distribution(obs, context)
+        old_logp = old_dist.log_prob(actions)
+
+    def surrogate() -> torch.Tensor:
+        logp = policy.log_prob(obs, context, actions)
+        return (torch.exp(logp - old_logp) * advantages).mean()
+
+    def mean_kl() -> torch.Tensor:
+        return kl_divergence(old_dist, policy.distribution(obs, context)).mean()
+
+    loss = surrogate()
+    g = parameters_to_vector(torch.autograd.grad(loss, params))
+    if not torch.isfinite(g).all() or g.abs().max() == 0:
+        return {"gen/kl": 0.0, "gen/surrogate_gain": 0.0, "gen/step_accepted": 0.0}
+
+    if 0 < fvp_samples < obs.shape[0]:
+        idx = torch.randperm(obs.shape[0], generator=generator)[:fvp_samples]
+        with torch.no_grad():
+            sub_old = policy.distribution(obs[idx], context[idx])
+        kl = kl_divergence(sub_old, policy.distribution(obs[idx], context[idx])).mean()
+    else:
+        kl = mean_kl()
+    grad_kl = parameters_to_vector(torch.autograd.grad(kl, params, create_graph=True))
+
+    def fvp(v: torch.Tensor) -> torch.Tensor:
+        hv = torch.autograd.grad(grad_kl.dot(v), params, retain_graph=True)
+        return parameters_to_vector(hv) + damping * v
+
+    step_dir = conjugate_gradient(fvp, g, cg_iters)
+    shs = step_dir.dot(fvp(step_dir))
+    full_step = torch.sqrt(2 * max_kl / (shs + 1e-12)) * step_dir
+    old_params = parameters_to_vector(params).detach()
+    base = loss.item()
+    with torch.no_grad():
+        frac = 1.0
+        for _ in range(backtrack_steps):
+            vector_to_parameters(old_params + frac * full_step, params)
+            new_kl = mean_kl().item()
+            gain = surrogate().item() - base
+            if new_kl <= max_kl and gain > 0:
+                return {"gen/kl": new_kl, "gen/surrogate_gain": gain, "gen/step_accepted": 1.0,
+                        "gen/step_fraction": frac}
+            frac *= backtrack_ratio
+        vector_to_parameters(old_params, params)
+    return {"gen/kl": 0.0, "gen/surrogate_gain": 0.0, "gen/step_accepted": 0.0,
+            "gen/step_fraction": 0.0}

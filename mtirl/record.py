@@ -1,0 +1,162 @@
+"""What a run writes: the JSON-lines metrics file and the Rerun recording (with its blueprint).
+
+Rerun layout (timeline ``iteration``):
+    train/<group>/<name>        scalars from the algorithm (losses, entropy, beta ...)
+    eval/<task>/<name>          success and true return per task
+    rollouts/<task>/...         evaluation paths as 2-D line strips over the suite's scene
+    value/<task>                V(s, c) heatmaps, when the suite has a 2-D state lattice
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import uuid
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from mtirl.api import Scene, SuiteSpec
+
+
+class MetricsWriter:
+    """One JSON object per line, flushed as written, so a killed run keeps every finished row."""
+
+    def __init__(self, path: Path, *, append: bool = False) -> None:
+        self.path = path
+        self._fh: IO[str] = path.open("a" if append else "w", encoding="utf-8")
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        self._fh.write(json.dumps(dict(row), allow_nan=True) + "\n")
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_metrics(path: Path) -> list[dict[str, Any]]:
+    with path.open(encoding="utf-8") as fh:
+        return [json.loads(line) for line in fh if line.strip()]
+
+
+def _rgba(color: Sequence[int], alpha: int = 255) -> tuple[int, int, int, int]:
+    return (int(color[0]), int(color[1]), int(color[2]), alpha)
+
+
+def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool) -> rrb.Blueprint:
+    """Curves on top (discriminator, generator, evaluation); rollouts and value maps below."""
+    curves = rrb.Horizontal(
+        rrb.TimeSeriesView(origin="/eval", name="evaluation"),
+        rrb.TimeSeriesView(origin="/train/disc", name="discriminator"),
+        rrb.TimeSeriesView(origin="/train/gen", name="generator"),
+    )
+    rows: list[Any] = [curves]
+    if has_scene:
+        rows.append(rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/rollouts/{t.name}", name=f"rollouts: {t.name}")
+            for t in spec.tasks]))
+    if has_values:
+        rows.append(rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/value/{t.name}", name=f"V(s, c={t.name})")
+            for t in spec.tasks]))
+    return rrb.Blueprint(rrb.Vertical(*rows), collapse_panels=True)
+
+
+class Recorder:
+    """One RecordingStream per run, saved to ``recording.rrd`` (never the global recording)."""
+
+    def __init__(self, path: Path, spec: SuiteSpec, scene: Scene | None, has_values: bool,
+                 *, run_name: str) -> None:
+        self.path = path
+        self.spec = spec
+        self.scene = scene
+        self.rec = rr.RecordingStream("mtirl", recording_id=str(uuid.uuid4()))
+        self.rec.save(str(path), default_blueprint=blueprint(
+            spec, has_scene=scene is not None, has_values=has_values))
+        self.rec.log("run", rr.TextDocument(run_name), static=True)
+        for task in spec.tasks:
+            self.rec.log(f"eval/{task.name}", rr.SeriesLines(colors=[_rgba(task.color)]), static=True)
+        if scene is not None:
+            self._log_scene(scene)
+
+    def _log_scene(self, scene: Scene) -> None:
+        x0, y0, x1, y1 = scene.bounds
+        for task in self.spec.tasks:
+            base = f"rollouts/{task.name}/scene"
+            self.rec.log(f"{base}/arena", rr.Boxes2D(mins=[(x0, y0)], sizes=[(x1 - x0, y1 - y0)],
+                                                     colors=[(120, 120, 120, 255)]), static=True)
+            if len(scene.obstacles):
+                self.rec.log(f"{base}/obstacles", rr.Boxes2D(
+                    mins=scene.obstacles[:, :2], sizes=scene.obstacles[:, 2:],
+                    colors=[(70, 70, 90, 255)]), static=True)
+            self.rec.log(f"{base}/targets", rr.Points2D(
+                scene.targets, radii=scene.target_radius,
+                colors=[_rgba(t.color) for t in self.spec.tasks],
+                labels=[t.name for t in self.spec.tasks]), static=True)
+
+    def set_iteration(self, iteration: int) -> None:
+        self.rec.set_time("iteration", sequence=iteration)
+
+    def scalars(self, metrics: Mapping[str, float]) -> None:
+        for key, value in metrics.items():
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                continue
+            entity = key if key.startswith("eval/") else f"train/{key}"
+            self.rec.log(entity, rr.Scalars(float(value)))
+
+    def rollouts(self, task_ids: np.ndarray, positions: np.ndarray, lengths: np.ndarray,
+                 success: np.ndarray) -> None:
+        """positions [T+1, N, 2]; episode i drawn up to its length; failures drawn faded."""
+        for task in self.spec.tasks:
+            idx = np.flatnonzero(task_ids == task.index)
+            strips = [positions[: lengths[i] + 1, i] for i in idx]
+            colors = [_rgba(task.color, 230 if success[i] else 70) for i in idx]
+            self.rec.log(f"rollouts/{task.name}/paths",
+                         rr.LineStrips2D(strips, colors=colors, radii=0.06))
+            self.rec.log(f"rollouts/{task.name}/starts",
+                         rr.Points2D([positions[0, i] for i in idx], colors=colors, radii=0.12))
+
+    def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray, scale: int = 24) -> None:
+        """One RGB image per task; obstacles are black. Colour range per map (viridis)."""
+        import matplotlib
+
+        cmap = matplotlib.colormaps["viridis"]
+        for name, v in values.items():
+            grid = v.reshape(mask.shape)
+            lo, hi = float(grid[mask].min()), float(grid[mask].max())
+            norm = (grid - lo) / (hi - lo if hi > lo else 1.0)
+            rgb = (cmap(norm)[..., :3] * 255).astype(np.uint8)
+            rgb[~mask] = 0
+            img = np.repeat(np.repeat(rgb, scale, 0), scale, 1)
+            self.rec.log(f"value/{name}", rr.Image(img))
+            self.rec.log(f"value/{name}/range", rr.TextDocument(f"V from {lo:.3f} to {hi:.3f}"))
+
+    def text(self, message: str) -> None:
+        self.rec.log("log", rr.TextLog(message))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def read_scalars(path: Path, timeline: str = "iteration") -> dict[str, list[tuple[int, float]]]:
+    """Every scalar series in a recording: entity path -> [(time, value)], sorted by time."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, list[tuple[int, float]]] = {}
+    for chunk in RrdReader(str(path)).stream():
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if "Scalars:scalars" not in names or timeline not in names:
+            continue
+        times = batch.column(timeline).to_pylist()
+        values = batch.column("Scalars:scalars").to_pylist()
+        series = out.setdefault(str(chunk.entity_path), [])
+        series += [(t, v[0]) for t, v in zip(times, values) if v]
+    for series in out.values():
+        series.sort()
+    return out

@@ -1,0 +1,124 @@
+"""Entry-point discovery: names are listed without importing, loaded on demand, and strict.
+
+Algorithms register in the group ``mtirl.algorithms`` and suites in ``mtirl.suites``, in the
+``pyproject.toml`` of whatever distribution provides them; the built-ins do exactly the same.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib.metadata as md
+import traceback
+from dataclasses import dataclass
+from typing import Any
+
+from mtirl.api import Algorithm, Suite
+from mtirl.errors import DuplicateNameError, PluginLoadError, UnknownNameError
+
+GROUPS = {"algorithm": "mtirl.algorithms", "suite": "mtirl.suites"}
+_BASES: dict[str, type] = {"algorithm": Algorithm, "suite": Suite}
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One registered name, not yet imported."""
+
+    kind: str
+    name: str
+    value: str
+    """``module:attribute`` as written in the entry point."""
+    distribution: str
+
+
+def _entry_points(group: str) -> list[md.EntryPoint]:
+    return list(md.entry_points(group=group))
+
+
+def _dist_name(ep: md.EntryPoint) -> str:
+    dist = getattr(ep, "dist", None)
+    return dist.name if dist is not None else "?"
+
+
+def entries(kind: str) -> dict[str, Entry]:
+    """All names of one kind (``algorithm`` or ``suite``); two distributions claiming one name
+    (with different targets) is a :class:`DuplicateNameError`."""
+    found: dict[str, Entry] = {}
+    for ep in _entry_points(GROUPS[kind]):
+        entry = Entry(kind, ep.name, ep.value, _dist_name(ep))
+        old = found.get(ep.name)
+        if old is not None and old.value != entry.value:
+            raise DuplicateNameError(
+                f"{kind} name {ep.name!r} is registered twice: {old.value} (from {old.distribution})"
+                f" and {entry.value} (from {entry.distribution}); uninstall one of them")
+        found[ep.name] = entry
+    return dict(sorted(found.items()))
+
+
+def _unknown(kind: str, name: str, names: list[str]) -> UnknownNameError:
+    close = difflib.get_close_matches(name, names, n=3, cutoff=0.5)
+    hint = f" Did you mean {', '.join(close)}?" if close else ""
+    return UnknownNameError(
+        f"unknown {kind} {name!r}.{hint} Available: {', '.join(names) or '(none)'}")
+
+
+def load(kind: str, name: str) -> Any:
+    """Import and return the class registered as `name`, checking it is the right kind."""
+    table = entries(kind)
+    if name not in table:
+        raise _unknown(kind, name, list(table))
+    entry = table[name]
+    try:
+        obj = _import(entry.value)
+    except Exception as exc:  # a plugin's import error is reported, never swallowed
+        raise PluginLoadError(
+            f"{kind} {name!r} ({entry.value}, from {entry.distribution}) failed to import: "
+            f"{type(exc).__name__}: {exc}") from exc
+    base = _BASES[kind]
+    if not (isinstance(obj, type) and issubclass(obj, base)):
+        raise PluginLoadError(f"{kind} {name!r} ({entry.value}) is not a subclass of "
+                              f"mtirl.api.{base.__name__}")
+    if not hasattr(obj, "Config"):
+        raise PluginLoadError(f"{kind} {name!r} ({entry.value}) defines no Config dataclass")
+    return obj
+
+
+def _import(value: str) -> Any:
+    module_name, _, attr = value.partition(":")
+    module = __import__(module_name, fromlist=["_"])
+    obj = module
+    for part in attr.split(".") if attr else []:
+        obj = getattr(obj, part)
+    return obj
+
+
+def load_algorithm(name: str) -> type[Algorithm]:
+    return load("algorithm", name)
+
+
+def load_suite(name: str) -> type[Suite]:
+    return load("suite", name)
+
+
+@dataclass(frozen=True)
+class Status:
+    entry: Entry
+    ok: bool
+    doc: str
+    error: str = ""
+
+
+def status_all() -> list[Status]:
+    """Import every plugin and say which load; a broken one is listed with its error."""
+    out = []
+    for kind in GROUPS:
+        for entry in entries(kind).values():
+            try:
+                cls = load(kind, entry.name)
+            except PluginLoadError as exc:
+                cause = exc.__cause__ or exc
+                last = traceback.format_exception_only(type(cause), cause)[-1].strip()
+                out.append(Status(entry, False, "", last))
+                continue
+            doc = (cls.__doc__ or "").strip().splitlines()
+            out.append(Status(entry, True, doc[0] if doc else ""))
+    return out

@@ -1,0 +1,92 @@
+"""Batched collection of whole episodes from a vector env with a policy."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtirl.api import Policy, Trajectories
+
+TerminalMode = Literal["absorbing", "goal_row", "none"]
+
+_RUNNING, _ROW_DUE, _ABSORBING, _FINISHED = 0, 1, 2, 3
+
+
+def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *, horizon: int,
+            terminal: TerminalMode, deterministic: bool, generator: torch.Generator | None,
+            seed: int | None = None, options: dict[str, Any] | None = None,
+            positions: list[np.ndarray] | None = None) -> Trajectories:
+    """Run one episode in every slot of `env` (reset first) and return them padded to `horizon`.
+
+    See :class:`mtirl.api.Trajectories` for how terminal states are padded under each `terminal`
+    mode. If `positions` is a list, the per-step ``info["position"]`` arrays are appended to it
+    (for drawing rollouts).
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    n = env.num_envs
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    d = int(np.prod(env.single_observation_space.shape))
+    discrete = isinstance(env.single_action_space, gym.spaces.Discrete)
+    obs_buf = torch.zeros(horizon + 1, n, d)
+    act_buf = (torch.zeros(horizon, n, dtype=torch.int64) if discrete
+               else torch.zeros(horizon, n, int(np.prod(env.single_action_space.shape))))
+    valid = torch.zeros(horizon, n, dtype=torch.bool)
+    absorbing = torch.zeros(horizon + 1, n, dtype=torch.bool)
+    done = torch.zeros(horizon, n, dtype=torch.bool)
+    reward = torch.zeros(horizon, n)
+    success = torch.zeros(n, dtype=torch.bool)
+    length = torch.zeros(n, dtype=torch.int64)
+    state = torch.full((n,), _RUNNING)
+    cur = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    if positions is not None:
+        positions.append(np.asarray(info["position"]).copy())
+
+    for t in range(horizon):
+        running = state == _RUNNING
+        row = state == _ROW_DUE
+        absb = state == _ABSORBING
+        acting = running | row
+        obs_buf[t] = torch.where(acting.unsqueeze(-1), cur, 0.0)
+        absorbing[t] = absb
+        valid[t] = acting | absb
+        actions = policy.act(cur, context, deterministic=deterministic, generator=generator)
+        keep = acting.view(-1, *([1] * (actions.dim() - 1)))
+        act_buf[t] = torch.where(keep, actions, torch.zeros_like(actions))
+        done[t] = row
+        state[row] = _FINISHED
+        if not running.any():
+            continue
+        env_actions = actions.numpy()
+        nxt, r, term, trunc, info = env.step(env_actions)
+        if positions is not None:
+            positions.append(np.asarray(info["position"]).copy())
+        term = torch.as_tensor(np.asarray(term)) & running
+        trunc = torch.as_tensor(np.asarray(trunc)) & running
+        reward[t] = torch.where(running, torch.as_tensor(np.asarray(r, dtype=np.float32)), 0.0)
+        length += running.to(torch.int64)
+        success |= torch.as_tensor(np.asarray(info["success"], dtype=bool)) & running
+        nxt_t = torch.as_tensor(np.asarray(nxt, dtype=np.float32))
+        cur = torch.where(running.unsqueeze(-1), nxt_t, cur)
+        if terminal == "none":
+            done[t] |= term
+            state[term] = _FINISHED
+        elif terminal == "goal_row":
+            state[term] = _ROW_DUE
+        else:
+            state[term] = _ABSORBING
+        # An episode cut short by the environment's own time limit is bootstrapped from obs[t+1].
+        early = trunc & ~term
+        if t + 1 < horizon and early.any():
+            obs_buf[t + 1][early] = cur[early]
+            state[early] = _FINISHED
+
+    done[horizon - 1] |= state == _ROW_DUE  # goal reached on the last step: no room for the row
+    running = state == _RUNNING
+    obs_buf[horizon] = torch.where(running.unsqueeze(-1), cur, obs_buf[horizon])
+    absorbing[horizon] = state == _ABSORBING
+    return Trajectories(obs=obs_buf, actions=act_buf, task=task, context=context.to(torch.float32),
+                        valid=valid, absorbing=absorbing, done=done, reward=reward,
+                        success=success, length=length)

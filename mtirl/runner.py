@@ -1,0 +1,263 @@
+"""One run: demonstrations -> iterations (collect, update, evaluate, record) -> summary.
+
+A run's folder is ``<out>/<suite>/<algo>/seed<k>/`` and holds ``config.json`` (everything
+resolved), ``metrics.jsonl`` (one row per iteration), ``summary.json`` and ``recording.rrd``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from mtirl import registry
+from mtirl.api import Algorithm, AlgorithmContext, Suite, Trajectories
+from mtirl.config import apply_overrides, param, to_dict
+from mtirl.demos import get_demos
+from mtirl.errors import ConfigError, RunDirError
+from mtirl.record import MetricsWriter, Recorder
+from mtirl.rollout import collect
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Settings of the training loop (``--set run.<key>=...``)."""
+
+    iterations: int = param(300, "training iterations (collect, update) ", ge=1)
+    envs_per_task: int = param(64, "generator episodes per task per iteration", ge=1)
+    demos: int = param(30, "expert demonstrations per task (the paper's text: 30)", ge=1)
+    demo_seed: int = param(0, "seed of the demonstration set (fixed across run seeds)", ge=0)
+    terminal: Literal["absorbing", "goal_row", "none"] = param(
+        "absorbing", "terminal handling: absorbing state (default; no reward stops at the goal),"
+        " goal_row (the authors' extra goal row), none (the episode just ends)")
+    eval_every: int = param(10, "evaluate every K iterations (and at the end)", ge=1)
+    eval_trials: int = param(40, "evaluation episodes per task from random starts", ge=1)
+    eval_all_starts: bool = param(True, "also evaluate from every start state when finite")
+    value_map_every: int = param(50, "log V(s, c) images every K iterations", ge=1)
+    success_bar: float = param(0.975, "success fraction per task that counts as solved (39/40)",
+                               ge=0.0, le=1.0)
+    threads: int = param(1, "torch intra-op threads (1 is fastest for these small networks)", ge=1)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that identifies a run."""
+
+    algo: str
+    suite: str
+    seed: int
+    run: RunConfig
+    algo_config: Any
+    suite_config: Any
+
+    def resolved(self) -> dict[str, Any]:
+        return {"algo": self.algo, "suite": self.suite, "seed": self.seed,
+                "run": to_dict(self.run), "algorithm": to_dict(self.algo_config),
+                "suite_config": to_dict(self.suite_config)}
+
+
+def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
+            iterations: int | None = None) -> RunSpec:
+    """Load the plugins and apply ``--set`` overrides: ``run.*`` and ``suite.*`` go to the run and
+    suite configs, everything else to the algorithm's."""
+    if seed < 0:
+        raise ConfigError(f"seed must be >= 0, got {seed}")
+    algo_cls = registry.load_algorithm(algo)
+    suite_cls = registry.load_suite(suite)
+    groups: dict[str, dict[str, str]] = {"run": {}, "suite": {}, "algo": {}}
+    for key, value in overrides.items():
+        head, _, rest = key.partition(".")
+        if head in ("run", "suite") and rest:
+            groups[head][rest] = value
+        else:
+            groups["algo"][key] = value
+    if iterations is not None:
+        groups["run"]["iterations"] = str(iterations)
+    run_cfg = apply_overrides(RunConfig(), groups["run"], what="run")
+    suite_cfg = apply_overrides(suite_cls.Config(), groups["suite"], what=f"suite {suite!r}")
+    algo_cfg = apply_overrides(algo_cls.Config(), groups["algo"], what=f"algorithm {algo!r}")
+    return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
+
+
+def run_dir(out: Path, spec: RunSpec) -> Path:
+    return out / spec.suite / spec.algo / f"seed{spec.seed}"
+
+
+def prepare_dir(path: Path, spec: RunSpec, *, force: bool) -> None:
+    """Refuse to overwrite a run that is there already, unless `force`."""
+    config = path / "config.json"
+    if config.exists() and not force:
+        try:
+            old = json.loads(config.read_text())
+        except (OSError, json.JSONDecodeError):
+            old = None
+        if old != spec.resolved():
+            raise RunDirError(f"{path} holds a run with a different config; choose another --out "
+                              "or pass --force to replace it")
+        raise RunDirError(f"{path} already holds this run; pass --force to run it again")
+    if force and path.exists():
+        for name in ("config.json", "metrics.jsonl", "summary.json", "recording.rrd", "checkpoint.pt"):
+            (path / name).unlink(missing_ok=True)
+    path.mkdir(parents=True, exist_ok=True)
+
+
+@dataclass
+class Evaluation:
+    metrics: dict[str, float]
+    greedy: Trajectories
+    positions: np.ndarray
+
+
+def evaluate(suite: Suite, algo: Algorithm, env, all_starts_env, all_starts_options,
+             run: RunConfig, generator: torch.Generator) -> Evaluation:
+    """Greedy and sampled episodes from random starts (and from every start, when finite)."""
+    spec = suite.spec
+    policy = algo.policy()
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    ctx = algo.context(task)
+    positions: list[np.ndarray] = []
+    metrics: dict[str, float] = {}
+    greedy = None
+    for deterministic in (True, False):
+        batch = collect(env, policy, ctx, horizon=spec.horizon, terminal=run.terminal,
+                        deterministic=deterministic, generator=generator,
+                        positions=positions if deterministic else None)
+        suffix = "" if deterministic else "_sampled"
+        for t in spec.tasks:
+            mask = batch.task == t.index
+            metrics[f"eval/{t.name}/success{suffix}"] = batch.success[mask].float().mean().item()
+            metrics[f"eval/{t.name}/return{suffix}"] = batch.reward[:, mask].sum(0).mean().item()
+        if deterministic:
+            greedy = batch
+    if all_starts_env is not None:
+        task_all = torch.as_tensor(np.asarray(all_starts_env.task_ids), dtype=torch.int64)
+        batch = collect(all_starts_env, policy, algo.context(task_all), horizon=spec.horizon,
+                        terminal=run.terminal, deterministic=True, generator=generator,
+                        options=all_starts_options)
+        for t in spec.tasks:
+            mask = batch.task == t.index
+            metrics[f"eval/{t.name}/success_all_starts"] = batch.success[mask].float().mean().item()
+    assert greedy is not None
+    return Evaluation(metrics, greedy, np.stack(positions))
+
+
+def save_checkpoint(path: Path, algo: Algorithm, iteration: int) -> None:
+    """Write the algorithm's state atomically (temporary file, then rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"iteration": iteration, "algorithm": algo.state_dict()}, tmp)
+    os.replace(tmp, path)
+
+
+ProgressFn = Callable[[int, dict[str, Any]], None]
+
+
+def _check_finite(metrics: Mapping[str, float], iteration: int) -> None:
+    for key, value in metrics.items():
+        if isinstance(value, float) and not math.isfinite(value):
+            raise FloatingPointError(f"{key} became {value} at iteration {iteration}")
+
+
+def execute(spec: RunSpec, out: Path, *, force: bool = False,
+            progress: ProgressFn | None = None) -> dict[str, Any]:
+    """Run `spec` to completion, writing its folder under `out`; returns the summary."""
+    run = spec.run
+    path = run_dir(out, spec)
+    prepare_dir(path, spec, force=force)
+    (path / "config.json").write_text(json.dumps(spec.resolved(), indent=2) + "\n")
+    torch.set_num_threads(run.threads)
+
+    suite = registry.load_suite(spec.suite)(spec.suite_config)
+    demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
+    algo_cls = registry.load_algorithm(spec.algo)
+    algo = algo_cls(AlgorithmContext(suite.spec, spec.seed, run.iterations), spec.algo_config)
+
+    env = suite.make_env(run.envs_per_task, spec.seed)
+    eval_env = suite.make_env(run.eval_trials, spec.seed + 1_000_003)
+    all_starts = suite.reset_options_all_starts() if run.eval_all_starts else None
+    all_env = suite.make_env(all_starts[0], 0) if all_starts else None
+    scene = suite.scene()
+    vmap = suite.value_map()
+    has_values = vmap is not None and algo.value(torch.zeros(1, suite.spec.obs_dim),
+                                                 algo.context(torch.zeros(1, dtype=torch.int64))) is not None
+    recorder = Recorder(path / "recording.rrd", suite.spec, scene, has_values,
+                        run_name=f"{spec.algo} on {spec.suite}, seed {spec.seed}")
+    metrics_file = MetricsWriter(path / "metrics.jsonl")
+    collect_gen = torch.Generator().manual_seed(spec.seed)
+    eval_gen = torch.Generator().manual_seed(spec.seed + 1)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+
+    names = [t.name for t in suite.spec.tasks]
+    env_steps = 0
+    start = time.perf_counter()
+    bar: dict[str, Any] | None = None
+    final_eval: dict[str, float] = {}
+    status = "complete"
+    try:
+        for it in range(run.iterations):
+            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                            terminal=run.terminal, deterministic=False, generator=collect_gen)
+            env_steps += batch.env_steps
+            train = algo.update(demos, batch)
+            _check_finite(train, it)
+            row: dict[str, Any] = {"iteration": it, "env_steps": env_steps,
+                                   "wall_time": time.perf_counter() - start}
+            row |= train
+            for t in suite.spec.tasks:
+                row[f"train/{t.name}/success"] = batch.success[batch.task == t.index].float().mean().item()
+            last = it == run.iterations - 1
+            recorder.set_iteration(it)
+            if it % run.eval_every == 0 or last:
+                ev = evaluate(suite, algo, eval_env, all_env, all_starts[1] if all_starts else None,
+                              run, eval_gen)
+                row |= ev.metrics
+                final_eval = ev.metrics
+                recorder.rollouts(ev.greedy.task.numpy(), ev.positions, ev.greedy.length.numpy(),
+                                  ev.greedy.success.numpy())
+                if bar is None and all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
+                    bar = {"iteration": it, "env_steps": env_steps, "wall_time": row["wall_time"]}
+                row["wall_time"] = time.perf_counter() - start
+            if has_values and (it % run.value_map_every == 0 or last):
+                assert vmap is not None
+                obs = torch.as_tensor(vmap.obs)
+                maps = {t.name: algo.value(obs, algo.context(torch.full((len(obs),), t.index))).numpy()
+                        for t in suite.spec.tasks}
+                recorder.value_maps(maps, vmap.mask)
+            recorder.scalars({k: v for k, v in row.items() if k not in ("iteration",)})
+            metrics_file.write(row)
+            if progress is not None:
+                progress(it, row)
+        save_checkpoint(path / "checkpoint.pt", algo, run.iterations)
+    except KeyboardInterrupt:
+        status = "interrupted"
+        raise
+    except BaseException:
+        status = "failed"
+        raise
+    finally:
+        wall = time.perf_counter() - start
+        summary = {
+            "status": status, "algo": spec.algo, "suite": spec.suite, "seed": spec.seed,
+            "iterations": run.iterations, "env_steps": env_steps, "wall_time": wall,
+            "eval_trials": run.eval_trials, "success_bar": run.success_bar,
+            "final": {n: {k.split("/")[-1]: v for k, v in final_eval.items()
+                          if k.startswith(f"eval/{n}/")} for n in names},
+            "first_bar": bar, "demos": str(demo_file),
+            "run_dir": str(path), "recording": str(path / "recording.rrd"),
+        }
+        (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        metrics_file.close()
+        recorder.close()
+        for e in (env, eval_env, all_env):
+            if e is not None:
+                e.close()
+    return summary
+
+

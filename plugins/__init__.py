@@ -1,0 +1,1 @@
+"""mtirl's built-in algorithms (installed as ``mtirl_plugins``)."""

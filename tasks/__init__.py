@@ -1,0 +1,1 @@
+"""mtirl's built-in task suites (installed as ``mtirl_tasks``)."""

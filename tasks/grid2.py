@@ -1,0 +1,268 @@
+"""grid2: the S-GAIL paper's two-goal 11 x 11 grid world.
+
+Layout from the authors' code: twelve puddle cells form a "+" of walls, three cells long from each
+edge; the centre is open. Goals are (0, 0) (task ``bottom_left``) and (10, 10) (``top_right``).
+Actions 0 = +x, 1 = +y, 2 = -x, 3 = -y; a move into a puddle or off the grid leaves the agent in
+place. An episode ends at the goal or after the horizon (25). Starts are uniform over free cells
+other than the task's goal. The observation is (x, y) / 10, as the authors fed their networks.
+
+True reward: -1 for every step taken (the one that reaches the goal included), so the true
+return is minus the number of steps, -horizon when the goal is never reached, and an optimal
+episode's return is minus its shortest-path length.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec
+from mtirl.config import param
+
+SIZE = 11
+PUDDLES = ((5, 0), (5, 1), (5, 2), (5, 8), (5, 9), (5, 10),
+           (0, 5), (1, 5), (2, 5), (8, 5), (9, 5), (10, 5))
+GOALS = ((0, 0), (10, 10))
+TASKS = (TaskSpec("bottom_left", 0, (220, 50, 47)), TaskSpec("top_right", 1, (38, 139, 210)))
+MOVES = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)], dtype=np.int64)
+
+FREE = np.ones((SIZE, SIZE), dtype=bool)  # indexed [x, y]
+for _x, _y in PUDDLES:
+    FREE[_x, _y] = False
+
+
+def move(pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Deterministic moves for int positions [N, 2]; blocked moves stay put."""
+    new = pos + MOVES[actions]
+    inside = ((new >= 0) & (new < SIZE)).all(-1)
+    clipped = np.clip(new, 0, SIZE - 1)
+    ok = inside & FREE[clipped[:, 0], clipped[:, 1]]
+    return np.where(ok[:, None], new, pos)
+
+
+def to_obs(pos: np.ndarray) -> np.ndarray:
+    return (pos / (SIZE - 1)).astype(np.float32)
+
+
+def to_cells(obs: np.ndarray) -> np.ndarray:
+    return np.rint(np.asarray(obs) * (SIZE - 1)).astype(np.int64)
+
+
+def distances(goal: tuple[int, int]) -> np.ndarray:
+    """Shortest-path length from every cell to `goal` by BFS ([x, y]; -1 for puddles)."""
+    dist = np.full((SIZE, SIZE), -1, dtype=np.int64)
+    dist[goal] = 0
+    queue = deque([goal])
+    while queue:
+        cell = queue.popleft()
+        for a in range(4):
+            (nx, ny), = move(np.array([cell]), np.array([a]))
+            if dist[nx, ny] < 0:
+                dist[nx, ny] = dist[cell] + 1
+                queue.append((int(nx), int(ny)))
+    return dist
+
+
+DIST = np.stack([distances(g) for g in GOALS])  # [task, x, y]
+FREE_CELLS = np.argwhere(FREE)  # [109, 2]
+
+
+def start_cells(task: int) -> np.ndarray:
+    """Every free cell except the task's goal: [108, 2]."""
+    keep = ~(FREE_CELLS == np.array(GOALS[task])).all(-1)
+    return FREE_CELLS[keep]
+
+
+@dataclass(frozen=True)
+class Tabular:
+    """The grid as a finite MDP, for value maps and reward metrics."""
+
+    cells: np.ndarray
+    """int [S, 2] the (x, y) of each state index (free cells only)."""
+    obs: np.ndarray
+    """float32 [S, 2] each state's observation."""
+    next_state: np.ndarray
+    """int [S, A] state index after each action."""
+    goal_state: np.ndarray
+    """int [n_tasks] state index of each task's goal."""
+
+
+def tabular() -> Tabular:
+    index = {tuple(c): i for i, c in enumerate(FREE_CELLS)}
+    nxt = np.zeros((len(FREE_CELLS), 4), dtype=np.int64)
+    for a in range(4):
+        moved = move(FREE_CELLS, np.full(len(FREE_CELLS), a))
+        nxt[:, a] = [index[tuple(c)] for c in moved]
+    return Tabular(FREE_CELLS.copy(), to_obs(FREE_CELLS), nxt,
+                   np.array([index[g] for g in GOALS]))
+
+
+class GridVectorEnv(VectorEnv):
+    """All episodes of all tasks stepped at once in array operations.
+
+    Gymnasium vector-env conventions with ``autoreset_mode`` DISABLED: a finished slot ignores
+    its actions and returns its last observation until ``reset``. ``reset(options=...)`` accepts
+    ``{"start_cells": int array [num_envs, 2]}`` to pin the starts.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
+
+    def __init__(self, task_ids: np.ndarray, horizon: int, seed: int | None = None) -> None:
+        self.task_ids = np.asarray(task_ids, dtype=np.int64)
+        self.num_envs = len(self.task_ids)
+        self.horizon = horizon
+        self.single_observation_space = gym.spaces.Box(0.0, 1.0, (2,), np.float32)
+        self.single_action_space = gym.spaces.Discrete(4)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.goals = np.array(GOALS, dtype=np.int64)[self.task_ids]
+        self._rng = np.random.default_rng(seed)
+        self._starts = [start_cells(t) for t in range(len(GOALS))]
+        self.pos = np.zeros((self.num_envs, 2), dtype=np.int64)
+        self.t = np.zeros(self.num_envs, dtype=np.int64)
+        self.active = np.zeros(self.num_envs, dtype=bool)
+        self.reached = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if options and "start_cells" in options:
+            cells = np.asarray(options["start_cells"], dtype=np.int64)
+            if cells.shape != (self.num_envs, 2):
+                raise ValueError(f"start_cells has shape {cells.shape}, expected ({self.num_envs}, 2)")
+            self.pos = cells.copy()
+        else:
+            self.pos = np.empty((self.num_envs, 2), dtype=np.int64)
+            for task, starts in enumerate(self._starts):
+                slots = np.flatnonzero(self.task_ids == task)
+                self.pos[slots] = starts[self._rng.integers(len(starts), size=len(slots))]
+        self.t[:] = 0
+        self.active[:] = True
+        self.reached[:] = (self.pos == self.goals).all(-1)
+        return to_obs(self.pos), self._info()
+
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=np.int64)
+        act = self.active.copy()
+        self.pos[act] = move(self.pos[act], actions[act])
+        self.t[act] += 1
+        reached = act & (self.pos == self.goals).all(-1)
+        self.reached |= reached
+        terminated = reached
+        truncated = act & ~reached & (self.t >= self.horizon)
+        reward = np.where(act, -1.0, 0.0).astype(np.float32)
+        self.active &= ~(terminated | truncated)
+        return to_obs(self.pos), reward, terminated, truncated, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        return {"success": self.reached.copy(), "position": self.pos.astype(np.float32)}
+
+
+class GridEnv(gym.Env):
+    """One task of grid2 as a single gymnasium environment (``mtirl/Grid2BottomLeft-v0``...)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: int = 0, horizon: int = 25) -> None:
+        self._vec = GridVectorEnv(np.array([task]), horizon)
+        self.observation_space = self._vec.single_observation_space
+        self.action_space = self._vec.single_action_space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is None and not hasattr(self, "_seeded"):
+            seed = int(self.np_random.integers(2**31))
+        self._seeded = True
+        obs, info = self._vec.reset(seed=seed, options=options)
+        return obs[0], {k: v[0] for k, v in info.items()}
+
+    def step(self, action):
+        obs, r, term, trunc, info = self._vec.step(np.array([action]))
+        return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), {k: v[0] for k, v in info.items()}
+
+
+def register_gymnasium_envs() -> None:
+    """Register one gymnasium id per task (idempotent)."""
+    for task in TASKS:
+        env_id = f"mtirl/Grid2{''.join(p.title() for p in task.name.split('_'))}-v0"
+        if env_id not in gym.registry:
+            gym.register(env_id, entry_point=GridEnv, kwargs={"task": task.index},
+                         max_episode_steps=None)
+
+
+register_gymnasium_envs()
+
+
+class BFSExpert:
+    """Shortest paths by BFS; among equally short moves, one is drawn with the caller's RNG."""
+
+    def __init__(self) -> None:
+        self._optimal = np.zeros((len(GOALS), SIZE, SIZE, 4), dtype=bool)
+        cells = np.argwhere(np.ones((SIZE, SIZE), dtype=bool))
+        for task in range(len(GOALS)):
+            d = DIST[task]
+            for a in range(4):
+                nxt = move(cells, np.full(len(cells), a))
+                ok = d[nxt[:, 0], nxt[:, 1]] == d[cells[:, 0], cells[:, 1]] - 1
+                self._optimal[task, cells[:, 0], cells[:, 1], a] = ok & (d[cells[:, 0], cells[:, 1]] > 0)
+
+    def act(self, obs, context, *, deterministic, generator=None):
+        cells = to_cells(obs.numpy())
+        task = context.argmax(-1).numpy()
+        mask = torch.from_numpy(self._optimal[task, cells[:, 0], cells[:, 1]].astype(np.float32))
+        mask[mask.sum(-1) == 0] = 1.0  # at the goal (or a puddle): any action
+        if deterministic:
+            return mask.argmax(-1)
+        return torch.multinomial(mask, 1, generator=generator).squeeze(-1)
+
+
+@dataclass(frozen=True)
+class Grid2Config:
+    """Settings of the grid2 suite."""
+
+    horizon: int = param(25, "episode length limit", ge=1)
+
+
+class Grid2(Suite):
+    """The S-GAIL paper's two-goal 11 x 11 grid world with a "+" of puddles."""
+
+    Config = Grid2Config
+
+    def __init__(self, config: Grid2Config | None = None) -> None:
+        super().__init__(config or Grid2Config())
+        self.spec = SuiteSpec(
+            name="grid2", tasks=TASKS,
+            observation_space=gym.spaces.Box(0.0, 1.0, (2,), np.float32),
+            action_space=gym.spaces.Discrete(4), horizon=self.config.horizon)
+
+    def make_env(self, envs_per_task: int, seed: int) -> GridVectorEnv:
+        return GridVectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task),
+                             self.config.horizon, seed)
+
+    def expert(self) -> Policy:
+        return BFSExpert()
+
+    def scene(self) -> Scene:
+        obstacles = np.array([(x - 0.5, y - 0.5, 1.0, 1.0) for x, y in PUDDLES], dtype=np.float32)
+        return Scene(bounds=(-0.5, -0.5, SIZE - 0.5, SIZE - 0.5), obstacles=obstacles,
+                     targets=np.array(GOALS, dtype=np.float32), target_radius=0.35)
+
+    def value_map(self) -> ValueMapSpec:
+        # Row 0 of the image is the top of the grid (y = 10).
+        ys, xs = np.meshgrid(np.arange(SIZE - 1, -1, -1), np.arange(SIZE), indexing="ij")
+        cells = np.stack([xs.ravel(), ys.ravel()], -1)
+        return ValueMapSpec(obs=to_obs(cells), mask=FREE[xs, ys])
+
+    def reset_options_all_starts(self) -> tuple[int, dict[str, Any]]:
+        starts = [start_cells(t) for t in range(len(TASKS))]
+        return len(starts[0]), {"start_cells": np.concatenate(starts)}
+
+    def tabular(self) -> Tabular:
+        return tabular()

@@ -1,0 +1,65 @@
+import json
+
+from typer.testing import CliRunner
+
+from mtirl.cli import app
+from mtirl.record import read_metrics
+
+runner = CliRunner()
+
+
+def test_list_shows_builtins():
+    result = runner.invoke(app, ["list"])
+    assert result.exit_code == 0, result.output
+    assert "sgail" in result.output and "grid2" in result.output and "ok" in result.output
+
+
+def test_describe_prints_fields_with_defaults_and_docs():
+    result = runner.invoke(app, ["describe", "sgail"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "beta" in result.output and "0.9" in result.output and "generator.max_kl" in result.output
+    result = runner.invoke(app, ["describe", "run"], terminal_width=200)
+    assert result.exit_code == 0 and "envs_per_task" in result.output
+
+
+def test_unknown_algorithm_is_a_one_line_error_with_suggestions(tmp_path):
+    result = runner.invoke(app, ["run", "--algo", "sgal", "--out", str(tmp_path)])
+    assert result.exit_code == 2
+    assert "unknown algorithm 'sgal'" in result.output and "Did you mean sgail" in result.output
+    assert "Traceback" not in result.output
+    assert not any(tmp_path.iterdir()), "nothing is written for bad input"
+
+
+def test_bad_set_value_is_refused(tmp_path):
+    result = runner.invoke(app, ["run", "--set", "beta=2", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "out of range" in result.output
+    result = runner.invoke(app, ["run", "--set", "run.iteratons=3", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "did you mean iterations" in result.output
+
+
+def test_demos_command_caches_expert_demonstrations():
+    result = runner.invoke(app, ["demos", "--suite", "grid2", "--set", "run.demos=4"],
+                           terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "bottom_left" in result.output and ".npz" in result.output
+
+
+def test_run_writes_the_run_folder_and_refuses_to_overwrite(tmp_path):
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--seed", "3", "--iterations", "3",
+            "--set", "run.envs_per_task=4", "--set", "run.eval_every=2", "--out", str(tmp_path)]
+    result = runner.invoke(app, args, terminal_width=200)
+    assert result.exit_code == 0, result.output
+    folder = tmp_path / "grid2" / "sgail" / "seed3"
+    assert "final evaluation" in result.output and "rerun " in result.output
+    assert "recording.rrd" in result.output
+    config = json.loads((folder / "config.json").read_text())
+    assert config["run"]["iterations"] == 3 and config["run"]["envs_per_task"] == 4
+    rows = read_metrics(folder / "metrics.jsonl")
+    assert [r["iteration"] for r in rows] == [0, 1, 2]
+    assert "eval/top_right/success" in rows[0] and "eval/top_right/success" not in rows[1]
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["status"] == "complete" and summary["iterations"] == 3
+    before = (folder / "metrics.jsonl").read_bytes()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 2 and "already holds" in again.output
+    assert (folder / "metrics.jsonl").read_bytes() == before

@@ -1,0 +1,77 @@
+import math
+
+import pytest
+import torch
+from torch.distributions import Independent, Normal, kl_divergence
+
+from mtirl.generator.gae import gae
+from mtirl.generator.policies import CategoricalPolicy, GaussianPolicy, gaussian_log_prob
+from mtirl.generator.trpo import trpo_step
+
+
+def test_gae_matches_hand_computation():
+    # one episode of 3 steps, the last ending with no bootstrap; gamma 0.5, lambda 0.5
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[0.5], [1.0], [1.5], [9.0]])
+    done = torch.tensor([[False], [False], [True]])
+    valid = torch.ones(3, 1, dtype=torch.bool)
+    adv, ret = gae(r, v, done, valid, gamma=0.5, lam=0.5)
+    d2 = 3.0 - 1.5                      # 1.5 (V(s3) ignored: done)
+    d1 = 2.0 + 0.5 * 1.5 - 1.0          # 1.75
+    d0 = 1.0 + 0.5 * 1.0 - 0.5          # 1.0
+    a2 = d2
+    a1 = d1 + 0.25 * a2                 # 2.125
+    a0 = d0 + 0.25 * a1                 # 1.53125
+    assert adv.squeeze(1).tolist() == pytest.approx([a0, a1, a2])
+    assert ret.squeeze(1).tolist() == pytest.approx([a0 + 0.5, a1 + 1.0, a2 + 1.5])
+
+
+def test_gae_bootstraps_at_truncation_and_ignores_invalid_steps():
+    r = torch.tensor([[1.0], [0.0]])
+    v = torch.tensor([[0.0], [2.0], [7.0]])
+    done = torch.zeros(2, 1, dtype=torch.bool)
+    valid = torch.tensor([[True], [False]])
+    adv, _ = gae(r, v, done, valid, gamma=0.9, lam=1.0)
+    # step 0 bootstraps from V(s1) = 2; the invalid step adds nothing
+    assert adv[0, 0].item() == pytest.approx(1.0 + 0.9 * 2.0 - 0.0)
+    assert adv[1, 0].item() == 0.0
+
+
+def test_gaussian_log_prob_matches_torch_distributions():
+    mean = torch.tensor([[0.1, -0.3]])
+    log_std = torch.tensor([-0.5, 0.2])
+    a = torch.tensor([[0.4, 0.0]])
+    ref = Independent(Normal(mean, log_std.exp()), 1).log_prob(a)
+    # by hand, dimension 1: -(0.3^2)/(2 e^-1) + 0.5 - 0.9189385
+    hand = (-(0.09) / (2 * math.exp(-1.0)) + 0.5 - 0.9189385
+            - (0.09) / (2 * math.exp(0.4)) - 0.2 - 0.9189385)
+    assert gaussian_log_prob(mean, log_std, a).item() == pytest.approx(ref.item(), abs=1e-5)
+    assert ref.item() == pytest.approx(hand, abs=1e-5)
+    pol = GaussianPolicy(3, 2, 2, (8,))
+    obs, ctx = torch.randn(5, 3), torch.eye(2)[[0, 1, 0, 1, 0]]
+    acts = torch.randn(5, 2)
+    mu = pol.net(torch.cat([obs, ctx], -1))
+    assert torch.allclose(pol.log_prob(obs, ctx, acts), gaussian_log_prob(mu, pol.log_std, acts))
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_trpo_step_keeps_kl_within_max_kl_and_improves(continuous):
+    torch.manual_seed(0)
+    n, d, k = 512, 3, 2
+    pol = GaussianPolicy(d, k, 2, (32,)) if continuous else CategoricalPolicy(d, k, 4, (32,))
+    obs, ctx = torch.randn(n, d), torch.eye(k)[torch.randint(k, (n,))]
+    actions = pol.act(obs, ctx, deterministic=False)
+    adv = torch.randn(n)
+    with torch.no_grad():
+        old = pol.distribution(obs, ctx)
+        old_logp = old.log_prob(actions)
+    out = trpo_step(pol, obs, ctx, actions, adv, max_kl=0.01, damping=0.1, cg_iters=10,
+                    backtrack_steps=10)
+    with torch.no_grad():
+        new = pol.distribution(obs, ctx)
+        kl = kl_divergence(old, new).mean().item()
+        gain = (torch.exp(new.log_prob(actions) - old_logp) * adv).mean().item() - adv.mean().item()
+    assert out["gen/step_accepted"] == 1.0
+    assert 0 < kl <= 0.01
+    assert kl == pytest.approx(out["gen/kl"], rel=1e-4)
+    assert gain > 0

@@ -1,0 +1,100 @@
+import gymnasium as gym
+from gymnasium.utils.env_checker import check_env
+import numpy as np
+import torch
+
+from mtirl.rollout import collect
+from mtirl_tasks.grid2 import DIST, FREE, GOALS, PUDDLES, Grid2, GridVectorEnv, start_cells, tabular
+
+
+def make(cells, task=0, horizon=25):
+    env = GridVectorEnv(np.full(len(cells), task), horizon, seed=0)
+    obs, _ = env.reset(options={"start_cells": np.array(cells)})
+    return env, obs
+
+
+def test_layout_matches_the_authors_code():
+    assert len(PUDDLES) == 12 and FREE.sum() == 109
+    assert max(DIST[t][FREE].max() for t in range(2)) == 20
+    assert all(len(start_cells(t)) == 108 for t in range(2))
+
+
+def test_puddles_and_edges_block_moves():
+    # (4, 0) moving +x would enter puddle (5, 0); (0, 3) moving -x leaves the grid.
+    env, _ = make([(4, 0), (0, 3), (6, 5)])
+    obs, r, term, trunc, info = env.step(np.array([0, 2, 0]))
+    assert info["position"].tolist() == [[4, 0], [0, 3], [7, 5]]
+    assert np.allclose(obs, np.array([[4, 0], [0, 3], [7, 5]]) / 10)
+    assert r.tolist() == [-1.0, -1.0, -1.0] and not term.any() and not trunc.any()
+    # (8, 6) moving -y would enter puddle (8, 5)
+    env, _ = make([(8, 6)])
+    env.step(np.array([3]))
+    assert env.pos.tolist() == [[8, 6]]
+
+
+def test_goal_ends_the_episode_and_the_slot_then_ignores_actions():
+    env, _ = make([(1, 0), (3, 3)])
+    _, r, term, trunc, info = env.step(np.array([2, 2]))
+    assert term.tolist() == [True, False] and info["success"].tolist() == [True, False]
+    _, r, term, trunc, info = env.step(np.array([0, 2]))
+    assert env.pos[0].tolist() == [0, 0]          # finished slot did not move
+    assert r.tolist() == [0.0, -1.0] and not term[0]
+    assert info["success"].tolist() == [True, False]
+
+
+def test_horizon_truncates():
+    env, _ = make([(3, 3)], horizon=4)
+    flags = [env.step(np.array([1]))[3][0] for _ in range(4)]
+    assert flags == [False, False, False, True]
+
+
+def test_random_starts_exclude_the_goal_and_puddles():
+    env = GridVectorEnv(np.repeat([0, 1], 2000), 25, seed=1)
+    env.reset()
+    assert FREE[env.pos[:, 0], env.pos[:, 1]].all()
+    for t in (0, 1):
+        assert not (env.pos[env.task_ids == t] == GOALS[t]).all(-1).any()
+    assert len({tuple(p) for p in env.pos[env.task_ids == 0]}) == 108
+
+
+def test_bfs_expert_is_optimal_from_every_start():
+    suite = Grid2()
+    n, options = suite.reset_options_all_starts()
+    env = suite.make_env(n, seed=0)
+    task = torch.as_tensor(env.task_ids)
+    ctx = torch.nn.functional.one_hot(task, 2).float()
+    batch = collect(env, suite.expert(), ctx, horizon=25, terminal="absorbing",
+                    deterministic=False, generator=torch.Generator().manual_seed(0), options=options)
+    cells = options["start_cells"]
+    shortest = DIST[task.numpy(), cells[:, 0], cells[:, 1]]
+    assert batch.success.all()
+    assert (batch.length.numpy() == shortest).all()
+
+
+def test_expert_breaks_ties_with_the_generator():
+    expert = Grid2().expert()
+    obs = torch.full((400, 2), 0.5)  # (5, 5): for goal (0, 0), -x and -y are both optimal
+    ctx = torch.eye(2)[[0] * 400]
+    a1 = expert.act(obs, ctx, deterministic=False, generator=torch.Generator().manual_seed(3))
+    a2 = expert.act(obs, ctx, deterministic=False, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(a1, a2) and set(a1.tolist()) == {2, 3}
+
+
+def test_tabular_form_agrees_with_the_dynamics():
+    tab = tabular()
+    assert tab.next_state.shape == (109, 4)
+    env = GridVectorEnv(np.zeros(109), 25)
+    for a in range(4):
+        env.reset(options={"start_cells": tab.cells})
+        env.step(np.full(109, a))
+        assert (env.pos == tab.cells[tab.next_state[:, a]]).all()
+    assert tab.cells[tab.goal_state].tolist() == [list(g) for g in GOALS]
+
+
+def test_registered_as_single_gymnasium_environments():
+    env = gym.make("mtirl/Grid2TopRight-v0")
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    _, r, term, trunc, _ = env.step(0)
+    assert r == -1.0 and isinstance(term, bool)
+    check_env(env.unwrapped, skip_render_check=True)
