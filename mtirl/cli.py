@@ -91,7 +91,7 @@ def demos(
         table.add_row(t.name, str(int(m.sum())), str(int(trajs.success[m].sum())),
                       f"{trajs.length[m].float().mean().item():.2f}")
     console.print(table)
-    console.print(f"demonstrations: {path}")
+    console.print(f"demonstrations: {path}", soft_wrap=True)
 
 
 @app.command()
@@ -154,11 +154,15 @@ def run(
     if fb:
         console.print(f"every task first reached {summary['success_bar']:.1%} at iteration "
                       f"{fb['iteration']} ({fb['env_steps']:,} env steps, {fb['wall_time']:.1f} s)")
+        held = summary.get("bar_held")
+        if held:
+            console.print(f"and held it for {summary['bar_hold']} evaluations in a row from iteration "
+                          f"{held['iteration']} ({held['env_steps']:,} env steps, {held['wall_time']:.1f} s)")
     else:
         console.print(f"the {summary['success_bar']:.1%} bar was not reached on every task")
     console.print(f"{summary['env_steps']:,} env steps in {summary['wall_time']:.1f} s")
-    console.print(f"run folder: {path}")
-    console.print(f"open the recording with: [bold]rerun {path / 'recording.rrd'}[/]")
+    console.print(f"run folder: {path}", soft_wrap=True)
+    console.print(f"open the recording with: [bold]rerun {path / 'recording.rrd'}[/]", soft_wrap=True)
 
 
 def main() -> None:

@@ -120,7 +120,7 @@ class Recorder:
             self.rec.log(f"rollouts/{task.name}/starts",
                          rr.Points2D([positions[0, i] for i in idx], colors=colors, radii=0.12))
 
-    def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray, scale: int = 24) -> None:
+    def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray, scale: int = 1) -> None:
         """One RGB image per task; obstacles are black. Colour range per map (viridis)."""
         import matplotlib
 

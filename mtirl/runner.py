@@ -31,7 +31,7 @@ from mtirl.rollout import collect
 class RunConfig:
     """Settings of the training loop (``--set run.<key>=...``)."""
 
-    iterations: int = param(300, "training iterations (collect, update) ", ge=1)
+    iterations: int = param(150, "training iterations (collect, update)", ge=1)
     envs_per_task: int = param(64, "generator episodes per task per iteration", ge=1)
     demos: int = param(30, "expert demonstrations per task (the paper's text: 30)", ge=1)
     demo_seed: int = param(0, "seed of the demonstration set (fixed across run seeds)", ge=0)
@@ -44,6 +44,7 @@ class RunConfig:
     value_map_every: int = param(50, "log V(s, c) images every K iterations", ge=1)
     success_bar: float = param(0.975, "success fraction per task that counts as solved (39/40)",
                                ge=0.0, le=1.0)
+    bar_hold: int = param(3, "consecutive evaluations at the bar that count as holding it", ge=1)
     threads: int = param(1, "torch intra-op threads (1 is fastest for these small networks)", ge=1)
 
 
@@ -198,6 +199,8 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
     env_steps = 0
     start = time.perf_counter()
     bar: dict[str, Any] | None = None
+    held: dict[str, Any] | None = None
+    streak: list[dict[str, Any]] = []
     final_eval: dict[str, float] = {}
     status = "complete"
     try:
@@ -221,8 +224,14 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
                 final_eval = ev.metrics
                 recorder.rollouts(ev.greedy.task.numpy(), ev.positions, ev.greedy.length.numpy(),
                                   ev.greedy.success.numpy())
-                if bar is None and all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
-                    bar = {"iteration": it, "env_steps": env_steps, "wall_time": row["wall_time"]}
+                point = {"iteration": it, "env_steps": env_steps, "wall_time": row["wall_time"]}
+                if all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
+                    bar = bar or point
+                    streak.append(point)
+                    if held is None and len(streak) >= run.bar_hold:
+                        held = streak[0]
+                else:
+                    streak = []
                 row["wall_time"] = time.perf_counter() - start
             if has_values and (it % run.value_map_every == 0 or last):
                 assert vmap is not None
@@ -249,7 +258,7 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
             "eval_trials": run.eval_trials, "success_bar": run.success_bar,
             "final": {n: {k.split("/")[-1]: v for k, v in final_eval.items()
                           if k.startswith(f"eval/{n}/")} for n in names},
-            "first_bar": bar, "demos": str(demo_file),
+            "first_bar": bar, "bar_held": held, "bar_hold": run.bar_hold, "demos": str(demo_file),
             "run_dir": str(path), "recording": str(path / "recording.rrd"),
         }
         (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -41,7 +41,8 @@ class SGAILConfig:
     beta_end: float | None = param(
         None, "beta at the last iteration, reached linearly (none = constant beta)", ge=0.0, le=1.0)
     disc_lr: float = param(1e-3, "discriminator Adam learning rate alpha_w (paper: 1e-3)", gt=0.0)
-    disc_steps: int = param(1, "discriminator Adam steps per iteration", ge=1)
+    disc_steps: int = param(5, "discriminator Adam steps per iteration (the authors' code: 1, "
+                            "over 100x more iterations)", ge=1)
     disc_minibatch: int = param(0, "samples per discriminator step from each side (0 = all)", ge=0)
     disc_hidden: tuple[int, ...] = param((128, 128), "hidden widths of f_w(s,a,c)")
     generator: GeneratorConfig = param(factory=GeneratorConfig, doc="the policy-gradient learner")
@@ -100,7 +101,11 @@ class SGAIL(Algorithm):
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
         cfg = self.config
         beta = self.beta
-        e = flat_steps(expert.with_context(self.context(expert.task)))
+        expert = expert.with_context(self.context(expert.task))
+        metrics: dict[str, float] = {}
+        if self.iteration == 0:
+            metrics |= self.learner.pretrain(expert)
+        e = flat_steps(expert)
         g = flat_steps(generated)
         with torch.no_grad():
             logpi_e = self._log_pi(*e)
@@ -126,7 +131,7 @@ class SGAIL(Algorithm):
             rewards = torch.zeros_like(generated.reward)
             rewards[generated.valid] = r_flat
 
-        metrics = {
+        metrics |= {
             "disc/loss": loss.item(),
             "disc/expert_d": torch.sigmoid(logit_e).mean().item(),
             "disc/generator_d": torch.sigmoid(logit_g).mean().item(),

@@ -4,7 +4,14 @@ Layout from the authors' code: twelve puddle cells form a "+" of walls, three ce
 edge; the centre is open. Goals are (0, 0) (task ``bottom_left``) and (10, 10) (``top_right``).
 Actions 0 = +x, 1 = +y, 2 = -x, 3 = -y; a move into a puddle or off the grid leaves the agent in
 place. An episode ends at the goal or after the horizon (25). Starts are uniform over free cells
-other than the task's goal. The observation is (x, y) / 10, as the authors fed their networks.
+other than the task's goal.
+
+Observation (``suite.encoding``): by default a one-hot of the cell (121 numbers). The authors'
+code fed its networks (x, y) / 10 (``encoding=xy``). With that smooth input the discriminator's f
+and the policy generalise the usual direction of travel across the grid, and every adversarial
+learner we ran stopped at the cells whose shortest path must first move away from the goal
+(about 82% of starts; the imitation library's AIRL plateaued at the same place). The one-hot
+encoding removes that bias; the paper does not say which input it used.
 
 True reward: -1 for every step taken (the one that reaches the goal included), so the true
 return is minus the number of steps, -horizon when the goal is never reached, and an optimal
@@ -15,7 +22,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -47,12 +54,30 @@ def move(pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
     return np.where(ok[:, None], new, pos)
 
 
-def to_obs(pos: np.ndarray) -> np.ndarray:
-    return (pos / (SIZE - 1)).astype(np.float32)
+Encoding = Literal["xy", "onehot"]
+
+
+def obs_dim(encoding: Encoding) -> int:
+    return 2 if encoding == "xy" else SIZE * SIZE
+
+
+def to_obs(pos: np.ndarray, encoding: Encoding = "xy") -> np.ndarray:
+    """int cells [N, 2] -> observations: (x, y) / 10, or a one-hot of the cell x * 11 + y."""
+    pos = np.asarray(pos)
+    if encoding == "xy":
+        return (pos / (SIZE - 1)).astype(np.float32)
+    out = np.zeros((len(pos), SIZE * SIZE), dtype=np.float32)
+    out[np.arange(len(pos)), pos[:, 0] * SIZE + pos[:, 1]] = 1.0
+    return out
 
 
 def to_cells(obs: np.ndarray) -> np.ndarray:
-    return np.rint(np.asarray(obs) * (SIZE - 1)).astype(np.int64)
+    """Observations of either encoding -> int cells [N, 2]."""
+    obs = np.asarray(obs)
+    if obs.shape[-1] == 2:
+        return np.rint(obs * (SIZE - 1)).astype(np.int64)
+    idx = obs.argmax(-1)
+    return np.stack([idx // SIZE, idx % SIZE], -1).astype(np.int64)
 
 
 def distances(goal: tuple[int, int]) -> np.ndarray:
@@ -94,13 +119,13 @@ class Tabular:
     """int [n_tasks] state index of each task's goal."""
 
 
-def tabular() -> Tabular:
+def tabular(encoding: Encoding = "xy") -> Tabular:
     index = {tuple(c): i for i, c in enumerate(FREE_CELLS)}
     nxt = np.zeros((len(FREE_CELLS), 4), dtype=np.int64)
     for a in range(4):
         moved = move(FREE_CELLS, np.full(len(FREE_CELLS), a))
         nxt[:, a] = [index[tuple(c)] for c in moved]
-    return Tabular(FREE_CELLS.copy(), to_obs(FREE_CELLS), nxt,
+    return Tabular(FREE_CELLS.copy(), to_obs(FREE_CELLS, encoding), nxt,
                    np.array([index[g] for g in GOALS]))
 
 
@@ -114,11 +139,13 @@ class GridVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.DISABLED}
 
-    def __init__(self, task_ids: np.ndarray, horizon: int, seed: int | None = None) -> None:
+    def __init__(self, task_ids: np.ndarray, horizon: int, seed: int | None = None,
+                 encoding: Encoding = "xy") -> None:
+        self.encoding = encoding
         self.task_ids = np.asarray(task_ids, dtype=np.int64)
         self.num_envs = len(self.task_ids)
         self.horizon = horizon
-        self.single_observation_space = gym.spaces.Box(0.0, 1.0, (2,), np.float32)
+        self.single_observation_space = gym.spaces.Box(0.0, 1.0, (obs_dim(encoding),), np.float32)
         self.single_action_space = gym.spaces.Discrete(4)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -146,7 +173,7 @@ class GridVectorEnv(VectorEnv):
         self.t[:] = 0
         self.active[:] = True
         self.reached[:] = (self.pos == self.goals).all(-1)
-        return to_obs(self.pos), self._info()
+        return to_obs(self.pos, self.encoding), self._info()
 
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.int64)
@@ -159,7 +186,7 @@ class GridVectorEnv(VectorEnv):
         truncated = act & ~reached & (self.t >= self.horizon)
         reward = np.where(act, -1.0, 0.0).astype(np.float32)
         self.active &= ~(terminated | truncated)
-        return to_obs(self.pos), reward, terminated, truncated, self._info()
+        return to_obs(self.pos, self.encoding), reward, terminated, truncated, self._info()
 
     def _info(self) -> dict[str, Any]:
         return {"success": self.reached.copy(), "position": self.pos.astype(np.float32)}
@@ -228,6 +255,9 @@ class Grid2Config:
     """Settings of the grid2 suite."""
 
     horizon: int = param(25, "episode length limit", ge=1)
+    encoding: Encoding = param(
+        "onehot", "observation: onehot = one-hot of the 121 cells (default), xy = (x, y) / 10 as "
+        "the authors' code fed its networks")
 
 
 class Grid2(Suite):
@@ -239,12 +269,12 @@ class Grid2(Suite):
         super().__init__(config or Grid2Config())
         self.spec = SuiteSpec(
             name="grid2", tasks=TASKS,
-            observation_space=gym.spaces.Box(0.0, 1.0, (2,), np.float32),
+            observation_space=gym.spaces.Box(0.0, 1.0, (obs_dim(self.config.encoding),), np.float32),
             action_space=gym.spaces.Discrete(4), horizon=self.config.horizon)
 
     def make_env(self, envs_per_task: int, seed: int) -> GridVectorEnv:
         return GridVectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task),
-                             self.config.horizon, seed)
+                             self.config.horizon, seed, self.config.encoding)
 
     def expert(self) -> Policy:
         return BFSExpert()
@@ -258,11 +288,11 @@ class Grid2(Suite):
         # Row 0 of the image is the top of the grid (y = 10).
         ys, xs = np.meshgrid(np.arange(SIZE - 1, -1, -1), np.arange(SIZE), indexing="ij")
         cells = np.stack([xs.ravel(), ys.ravel()], -1)
-        return ValueMapSpec(obs=to_obs(cells), mask=FREE[xs, ys])
+        return ValueMapSpec(obs=to_obs(cells, self.config.encoding), mask=FREE[xs, ys])
 
     def reset_options_all_starts(self) -> tuple[int, dict[str, Any]]:
         starts = [start_cells(t) for t in range(len(TASKS))]
         return len(starts[0]), {"start_cells": np.concatenate(starts)}
 
     def tabular(self) -> Tabular:
-        return tabular()
+        return tabular(self.config.encoding)

@@ -39,6 +39,10 @@ class GeneratorConfig:
     cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
     backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
     fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
+    bc_init_steps: int = param(
+        0, "full-batch Adam steps of behaviour cloning on the demonstrations before the first "
+        "policy update (0 = none, the papers' setting)", ge=0)
+    bc_init_lr: float = param(1e-3, "Adam learning rate of the behaviour-cloning warm start", gt=0.0)
     ppo_lr: float = param(3e-4, "PPO Adam learning rate", gt=0.0)
     ppo_clip: float = param(0.2, "PPO ratio clip", gt=0.0)
     ppo_epochs: int = param(4, "PPO epochs per batch", ge=1)
@@ -108,6 +112,25 @@ class PolicyGradientLearner:
             metrics["gen/entropy"] = self.policy.distribution(obs, ctx).entropy().mean().item()
         metrics["gen/advantage_std"] = adv[acted].std().item() if acted.sum() > 1 else 0.0
         return metrics
+
+    def pretrain(self, expert: Trajectories) -> dict[str, float]:
+        """Behaviour cloning warm start: maximise E_expert[log pi(a|s,c)] for `bc_init_steps`
+        full-batch Adam steps (expert.context must hold the contexts to clone under)."""
+        steps = self.config.bc_init_steps
+        if steps == 0:
+            return {}
+        acted = expert.acted
+        T = expert.horizon
+        obs = expert.obs[:T][acted]
+        ctx = expert.context.unsqueeze(0).expand(T, -1, -1)[acted]
+        actions = expert.actions[acted]
+        opt = torch.optim.Adam(self.policy.parameters(), lr=self.config.bc_init_lr)
+        for _ in range(steps):
+            loss = -self.policy.log_prob(obs, ctx, actions).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return {"gen/bc_init_loss": loss.item()}
 
     def _update_value(self, batch: Trajectories, targets: torch.Tensor) -> dict[str, float]:
         cfg = self.config

@@ -19,4 +19,4 @@ def test_short_sgail_run_learns(tmp_path):
     loss_keys = [k for k in rows[-1] if k.startswith(("disc/", "gen/"))]
     assert all(np.isfinite(r[k]) for r in rows for k in loss_keys)
     assert mean(first) < 0.15
-    assert mean(last) > 0.5, f"success from every start only reached {mean(last):.3f}"
+    assert mean(last) > 0.9, f"success from every start only reached {mean(last):.3f}"

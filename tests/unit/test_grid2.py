@@ -98,3 +98,17 @@ def test_registered_as_single_gymnasium_environments():
     _, r, term, trunc, _ = env.step(0)
     assert r == -1.0 and isinstance(term, bool)
     check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_encodings_round_trip_to_cells():
+    from mtirl_tasks.grid2 import to_cells, to_obs
+
+    cells = FREE_CELLS_SAMPLE = np.array([(0, 0), (10, 10), (3, 7)])
+    onehot = to_obs(FREE_CELLS_SAMPLE, "onehot")
+    assert onehot.shape == (3, 121) and (onehot.sum(-1) == 1).all() and onehot[2, 3 * 11 + 7] == 1
+    assert (to_cells(onehot) == cells).all() and (to_cells(to_obs(cells, "xy")) == cells).all()
+    suite = Grid2()
+    assert suite.config.encoding == "onehot" and suite.spec.obs_dim == 121
+    env = suite.make_env(2, seed=0)
+    obs, info = env.reset()
+    assert (to_cells(obs) == info["position"]).all()

@@ -1,0 +1,110 @@
+"""grid2 speed: raw batched environment steps per second, and S-GAIL's wall time to 39/40.
+
+    python benchmarks/grid2_speed.py [--seeds 0-4] [--repeats 5] [--out results/bench]
+
+Writes ``grid2_speed.json`` and ``grid2_speed.md``. Trainings run one at a time, never side by
+side. Quote medians; the machine is shared and noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from mtirl.runner import execute, resolve
+from mtirl_tasks.grid2 import Grid2
+
+
+def env_steps_per_second(batch: int, repeats: int, steps: int = 25) -> list[float]:
+    suite = Grid2()
+    env = suite.make_env(batch // 2, seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(4, size=(steps, env.num_envs))
+    rates = []
+    for r in range(repeats):
+        env.reset(seed=r)
+        # keep every slot running for the whole measurement: reset whenever the horizon is hit
+        n = 0
+        start = time.perf_counter()
+        for _ in range(max(1, 200_000 // (steps * env.num_envs))):
+            env.reset()
+            for t in range(steps):
+                env.step(actions[t])
+            n += steps * env.num_envs
+        rates.append(n / (time.perf_counter() - start))
+    return rates
+
+
+def parse_seeds(text: str) -> list[int]:
+    lo, _, hi = text.partition("-")
+    return list(range(int(lo), int(hi or lo) + 1))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", default="0-4")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=Path("results/bench"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+
+    env_rows = []
+    for batch in (2, 64, 1024, 16384):
+        rates = env_steps_per_second(batch, args.repeats)
+        env_rows.append({"batch": batch, "median": statistics.median(rates),
+                         "min": min(rates), "max": max(rates)})
+        print(f"grid2 batch {batch}: {statistics.median(rates):,.0f} steps/s", flush=True)
+
+    runs = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in parse_seeds(args.seeds):
+            spec = resolve("sgail", "grid2", seed, {})
+            summary = execute(spec, Path(tmp))
+            fb = summary["first_bar"]
+            runs.append({"seed": seed, "first_bar": fb, "wall_time": summary["wall_time"],
+                         "env_steps": summary["env_steps"],
+                         "throughput": summary["env_steps"] / summary["wall_time"],
+                         "final": summary["final"]})
+            print(f"seed {seed}: bar {fb}, final {summary['final']}", flush=True)
+    times = [r["first_bar"]["wall_time"] for r in runs if r["first_bar"]]
+    result = {
+        "machine": {"python": platform.python_version(), "torch": torch.__version__,
+                    "cpus": __import__("os").cpu_count(), "torch_threads": 1},
+        "command": "python benchmarks/grid2_speed.py " + f"--seeds {args.seeds} --repeats {args.repeats}",
+        "env": env_rows, "sgail": runs,
+        "sgail_median_time_to_bar": statistics.median(times) if len(times) == len(runs) else None,
+        "runs_reaching_bar": f"{len(times)}/{len(runs)}",
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "grid2_speed.json").write_text(json.dumps(result, indent=2) + "\n")
+    lines = ["# grid2 speed", "", f"Command: `{result['command']}`", "",
+             "## Raw batched environment (random actions, median of repeats)", "",
+             "| batch | steps/s (median) | min | max |", "|---:|---:|---:|---:|"]
+    lines += [f"| {r['batch']} | {r['median']:,.0f} | {r['min']:,.0f} | {r['max']:,.0f} |" for r in env_rows]
+    lines += ["", "## S-GAIL with defaults: time until both tasks first reach 39/40 (greedy, 40 random starts)",
+              "", "| seed | iterations | env steps | wall time (s) | training steps/s | final bottom_left | final top_right | all-starts bottom_left | all-starts top_right |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in runs:
+        fb = r["first_bar"]
+        f = r["final"]
+        cols = [str(fb["iteration"]), f"{fb['env_steps']:,}", f"{fb['wall_time']:.1f}"] if fb else ["not reached"] * 3
+        lines.append(f"| {r['seed']} | " + " | ".join(cols) + f" | {r['throughput']:,.0f} | "
+                     f"{round(f['bottom_left']['success'] * 40)}/40 | {round(f['top_right']['success'] * 40)}/40 | "
+                     f"{f['bottom_left'].get('success_all_starts', float('nan')):.1%} | "
+                     f"{f['top_right'].get('success_all_starts', float('nan')):.1%} |")
+    med = result["sgail_median_time_to_bar"]
+    lines += ["", f"Median wall time to the bar: {med:.1f} s" if med is not None else
+              f"The bar was reached in {result['runs_reaching_bar']} runs; no median.", ""]
+    (args.out / "grid2_speed.md").write_text("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
