@@ -54,3 +54,13 @@ def linear_schedule(start: float, end: float | None, iteration: int, total: int)
         return start
     frac = min(max(iteration, 0), total - 1) / (total - 1)
     return start + (end - start) * frac
+
+
+def gail_reward(logit: torch.Tensor) -> torch.Tensor:
+    """-log(1 - D) with D = sigmoid(logit), computed as softplus(logit): always positive."""
+    return F.softplus(logit)
+
+
+def categorical_posterior_log_prob(logits: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:
+    """log Q(c|s,a) of one-hot `codes` [B, K] under posterior logits [B, K]."""
+    return (torch.log_softmax(logits, -1) * codes).sum(-1)

@@ -276,14 +276,27 @@ class Algorithm(abc.ABC):
     """An imitation learner. Subclasses set ``Config``, a frozen dataclass of its settings."""
 
     Config: ClassVar[type]
+    uses_rollouts: ClassVar[bool] = True
+    """False for methods that learn from the demonstrations alone (BC): no rollouts are
+    collected and ``update`` receives ``generated=None``."""
+    learns_reward: ClassVar[bool] = True
+    """False for methods without a reward model; their :meth:`reward` raises."""
+    n_codes: int | None = None
+    """Latent-code methods (InfoGAIL) set the number of codes K. Their :meth:`context` draws codes
+    for collection, and evaluation runs every code (:meth:`code_context`) on every task and
+    reports success under the best one-to-one assignment of codes to tasks."""
 
     def __init__(self, ctx: AlgorithmContext, config: Any) -> None:
         self.ctx = ctx
         self.spec = ctx.spec
         self.config = config
 
+    def code_context(self, code: torch.Tensor) -> torch.Tensor:
+        """The context of latent code k for every entry of `code` (latent-code methods only)."""
+        raise NotImplementedError(f"{type(self).__name__} has no latent codes")
+
     @abc.abstractmethod
-    def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
+    def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:
         """One training iteration; returns metrics named ``group/name`` (``disc/loss``...)."""
 
     @abc.abstractmethod

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
@@ -116,11 +116,11 @@ def run(
         raise _fail(exc) from None
 
     latest: dict[str, Any] = {}
-    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[status]}"), TimeElapsedColumn(), TextColumn("eta"),
-               TimeRemainingColumn()]
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
+               MofNCompleteColumn(), TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
+               TextColumn("eta"), TimeRemainingColumn()]
     with Progress(*columns, console=console, transient=False) as progress:
-        bar = progress.add_task(f"{algo} on {suite} seed {seed}", total=spec.run.iterations, status="")
+        bar = progress.add_task(f"{algo}/{suite}/{seed}", total=spec.run.iterations, status="")
 
         def on_iteration(it: int, row: dict[str, Any]) -> None:
             if f"eval/{names[0]}/success" in row:
@@ -163,6 +163,87 @@ def run(
     console.print(f"{summary['env_steps']:,} env steps in {summary['wall_time']:.1f} s")
     console.print(f"run folder: {path}", soft_wrap=True)
     console.print(f"open the recording with: [bold]rerun {path / 'recording.rrd'}[/]", soft_wrap=True)
+
+
+@app.command()
+def matrix(
+    algos: Annotated[str | None, typer.Option(help="comma-separated algorithms (each its own variant)")] = None,
+    suites: Annotated[str | None, typer.Option(help="comma-separated suites")] = None,
+    seeds: Annotated[str | None, typer.Option(help="seeds: N, A-B or a comma list")] = None,
+    file: Annotated[Path | None, typer.Option(help="TOML matrix file with named variants")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="override for every cell")] = None,
+    jobs: Annotated[int | None, typer.Option(help="cells run at once (default: the number of cores)")] = None,
+    out: Annotated[Path, typer.Option(help="matrix folder")] = Path("runs/matrix"),
+) -> None:
+    """Run every cell of algorithm (or variant) x suite x seed, skipping finished cells."""
+    from rich.live import Live
+
+    from mtirl.matrix import (Variant, cells_of, default_jobs, load_matrix_file, parse_seeds,
+                              run_matrix, write_index)
+    from mtirl.runner import resolve
+
+    try:
+        variants: list[Variant] = []
+        file_suites, file_seeds, common = None, None, {}
+        if file is not None:
+            variants, file_suites, file_seeds, common = load_matrix_file(file)
+        if algos:
+            variants += [Variant(a.strip(), a.strip()) for a in algos.split(",") if a.strip()]
+        if not variants:
+            raise typer.BadParameter("give --algos or a --file with variants")
+        suite_list = [s.strip() for s in suites.split(",")] if suites else (file_suites or ["grid2"])
+        seed_list = parse_seeds(seeds if seeds is not None else (file_seeds or "0"))
+        common = {**common, **parse_set_options(set_ or [])}
+        cells = cells_of(variants, suite_list, seed_list, common)
+        for cell in cells:  # refuse bad names and values before anything runs
+            resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides)
+        n_jobs = jobs if jobs is not None else default_jobs()
+        if n_jobs < 1:
+            raise MtirlError(f"--jobs must be >= 1, got {n_jobs}")
+    except MtirlError as exc:
+        raise _fail(exc) from None
+
+    state = {c.label: "queued" for c in cells}
+    colours = {"queued": "dim", "running": "yellow", "complete": "green", "skipped": "cyan",
+               "failed": "red"}
+
+    def view() -> Group:
+        counts = {k: sum(v == k for v in state.values()) for k in colours}
+        line = (f"[bold]{counts['complete'] + counts['skipped']}/{len(cells)} done[/] "
+                f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
+                f"[red]{counts['failed']} failed[/] · {n_jobs} jobs")
+        table = Table("cell", "status", box=None)
+        for label in [k for k, v in state.items() if v in ("running", "failed")][-12:]:
+            table.add_row(label, f"[{colours[state[label]]}]{state[label]}[/]")
+        return Group(line, table)
+
+    with Live(view(), console=console, refresh_per_second=4) as live:
+        def on_event(kind: str, cell, result) -> None:
+            state[cell.label] = "running" if kind == "start" else kind
+            live.update(view())
+
+        results = run_matrix(cells, out, jobs=n_jobs, on_event=on_event)
+    write_index(out, cells, results)
+    failed = [r for r in results if r["status"] == "failed"]
+    for r in failed:
+        err_console.print(f"[red]failed[/] {r['cell']}: {r['error']}", soft_wrap=True)
+    console.print(f"matrix folder: {out}  (tables and curves: mtirl report {out})", soft_wrap=True)
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
+def report(folder: Annotated[Path, typer.Argument(help="a matrix folder")]) -> None:
+    """Tables (mean, 95% stratified-bootstrap CI, IQM over seeds) and learning curves."""
+    from mtirl.report import make_report
+
+    try:
+        paths = make_report(folder)
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    console.print((folder / "table.md").read_text())
+    for p in paths:
+        console.print(f"wrote {p}", soft_wrap=True)
 
 
 def main() -> None:

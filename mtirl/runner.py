@@ -6,6 +6,8 @@ resolved), ``metrics.jsonl`` (one row per iteration), ``summary.json`` and ``rec
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import os
 import math
@@ -58,9 +60,18 @@ class RunSpec:
     run: RunConfig
     algo_config: Any
     suite_config: Any
+    label: str = ""
+    """Folder name of the algorithm configuration (a matrix variant); defaults to `algo`."""
+
+    @property
+    def name(self) -> str:
+        return self.label or self.algo
+
+    def with_label(self, label: str) -> RunSpec:
+        return dataclasses.replace(self, label=label)
 
     def resolved(self) -> dict[str, Any]:
-        return {"algo": self.algo, "suite": self.suite, "seed": self.seed,
+        return {"algo": self.algo, "label": self.name, "suite": self.suite, "seed": self.seed,
                 "run": to_dict(self.run), "algorithm": to_dict(self.algo_config),
                 "suite_config": to_dict(self.suite_config)}
 
@@ -89,7 +100,7 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
 
 
 def run_dir(out: Path, spec: RunSpec) -> Path:
-    return out / spec.suite / spec.algo / f"seed{spec.seed}"
+    return out / spec.suite / spec.name / f"seed{spec.seed}"
 
 
 def prepare_dir(path: Path, spec: RunSpec, *, force: bool) -> None:
@@ -113,23 +124,27 @@ def prepare_dir(path: Path, spec: RunSpec, *, force: bool) -> None:
 @dataclass
 class Evaluation:
     metrics: dict[str, float]
-    greedy: Trajectories
+    task: np.ndarray
+    """int [N] task of each greedy evaluation episode (for drawing)."""
     positions: np.ndarray
+    """float [T+1, N, 2] positions along each greedy episode."""
+    length: np.ndarray
+    success: np.ndarray
+    assignment: list[int] | None = None
+    """For latent-code methods: the code assigned to each task."""
 
 
-def evaluate(suite: Suite, algo: Algorithm, env, all_starts_env, all_starts_options,
-             run: RunConfig, generator: torch.Generator) -> Evaluation:
-    """Greedy and sampled episodes from random starts (and from every start, when finite)."""
+def _evaluate_contexts(suite: Suite, policy, context_fn, env, all_env, all_options,
+                       run: RunConfig, generator: torch.Generator, seed: int):
+    """Greedy and sampled episodes under the contexts context_fn(task) gives."""
     spec = suite.spec
-    policy = algo.policy()
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    ctx = algo.context(task)
     positions: list[np.ndarray] = []
     metrics: dict[str, float] = {}
     greedy = None
     for deterministic in (True, False):
-        batch = collect(env, policy, ctx, horizon=spec.horizon, terminal=run.terminal,
-                        deterministic=deterministic, generator=generator,
+        batch = collect(env, policy, context_fn(task), horizon=spec.horizon, terminal=run.terminal,
+                        deterministic=deterministic, generator=generator, seed=seed,
                         positions=positions if deterministic else None)
         suffix = "" if deterministic else "_sampled"
         for t in spec.tasks:
@@ -138,16 +153,61 @@ def evaluate(suite: Suite, algo: Algorithm, env, all_starts_env, all_starts_opti
             metrics[f"eval/{t.name}/return{suffix}"] = batch.reward[:, mask].sum(0).mean().item()
         if deterministic:
             greedy = batch
-    if all_starts_env is not None:
-        task_all = torch.as_tensor(np.asarray(all_starts_env.task_ids), dtype=torch.int64)
-        batch = collect(all_starts_env, policy, algo.context(task_all), horizon=spec.horizon,
+    if all_env is not None:
+        task_all = torch.as_tensor(np.asarray(all_env.task_ids), dtype=torch.int64)
+        batch = collect(all_env, policy, context_fn(task_all), horizon=spec.horizon,
                         terminal=run.terminal, deterministic=True, generator=generator,
-                        options=all_starts_options)
+                        options=all_options)
         for t in spec.tasks:
             mask = batch.task == t.index
             metrics[f"eval/{t.name}/success_all_starts"] = batch.success[mask].float().mean().item()
     assert greedy is not None
-    return Evaluation(metrics, greedy, np.stack(positions))
+    return metrics, greedy, np.stack(positions)
+
+
+def evaluate(suite: Suite, algo: Algorithm, env, all_env, all_options, run: RunConfig,
+             generator: torch.Generator, seed: int) -> Evaluation:
+    """Evaluate from random starts (and every start, when finite), greedy and sampled.
+
+    For latent-code methods every code runs on every task, from the same starts, and each task
+    is reported under the code of the best one-to-one assignment (by success from every start
+    when available, else from the random starts).
+    """
+    names = [t.name for t in suite.spec.tasks]
+    if algo.n_codes is None:
+        m, greedy, pos = _evaluate_contexts(suite, algo.policy(), algo.context, env, all_env,
+                                            all_options, run, generator, seed)
+        return Evaluation(m, greedy.task.numpy(), pos, greedy.length.numpy(), greedy.success.numpy())
+    per_code = [
+        _evaluate_contexts(suite, algo.policy(),
+                           lambda task, k=k: algo.code_context(torch.full_like(task, k)),
+                           env, all_env, all_options, run, generator, seed)
+        for k in range(algo.n_codes)]
+    key = "success_all_starts" if all_env is not None else "success"
+    best = max(itertools.permutations(range(algo.n_codes), len(names)),
+               key=lambda p: sum(per_code[k][0][f"eval/{n}/{key}"] for n, k in zip(names, p)))
+    metrics: dict[str, float] = {}
+    task = per_code[0][1].task.numpy()
+    positions = per_code[0][2].copy()
+    length = per_code[0][1].length.numpy().copy()
+    success = per_code[0][1].success.numpy().copy()
+    for t, n, k in zip(suite.spec.tasks, names, best):
+        m, greedy, pos = per_code[k]
+        metrics |= {key_: v for key_, v in m.items() if key_.startswith(f"eval/{n}/")}
+        metrics[f"eval/{n}/code"] = float(k)
+        slots = task == t.index
+        positions[:, slots] = pos[:, slots]
+        length[slots] = greedy.length.numpy()[slots]
+        success[slots] = greedy.success.numpy()[slots]
+    return Evaluation(metrics, task, positions, length, success, list(best))
+
+
+def _task_context(algo: Algorithm, task: int, n: int, assignment: list[int] | None) -> torch.Tensor:
+    """The context standing for `task`: its one-hot, or for latent codes its assigned code."""
+    if algo.n_codes is None:
+        return algo.context(torch.full((n,), task))
+    code = assignment[task] if assignment is not None else task % algo.n_codes
+    return algo.code_context(torch.full((n,), code))
 
 
 def save_checkpoint(path: Path, algo: Algorithm, iteration: int) -> None:
@@ -186,14 +246,16 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
     all_env = suite.make_env(all_starts[0], 0) if all_starts else None
     scene = suite.scene()
     vmap = suite.value_map()
-    has_values = vmap is not None and algo.value(torch.zeros(1, suite.spec.obs_dim),
-                                                 algo.context(torch.zeros(1, dtype=torch.int64))) is not None
+    has_values = vmap is not None and algo.value(
+        torch.zeros(1, suite.spec.obs_dim), _task_context(algo, 0, 1, None)) is not None
     recorder = Recorder(path / "recording.rrd", suite.spec, scene, has_values,
                         run_name=f"{spec.algo} on {spec.suite}, seed {spec.seed}")
     metrics_file = MetricsWriter(path / "metrics.jsonl")
     collect_gen = torch.Generator().manual_seed(spec.seed)
-    eval_gen = torch.Generator().manual_seed(spec.seed + 1)
+    eval_gen = torch.Generator().manual_seed(spec.seed + 1)  # sampled evaluation actions
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    eval_seed = (spec.seed + 1) * 1_000_003
+    assignment: list[int] | None = None
 
     names = [t.name for t in suite.spec.tasks]
     env_steps = 0
@@ -205,25 +267,28 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
     status = "complete"
     try:
         for it in range(run.iterations):
-            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                            terminal=run.terminal, deterministic=False, generator=collect_gen)
-            env_steps += batch.env_steps
+            batch = None
+            if algo.uses_rollouts:
+                batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                                terminal=run.terminal, deterministic=False, generator=collect_gen)
+                env_steps += batch.env_steps
             train = algo.update(demos, batch)
             _check_finite(train, it)
             row: dict[str, Any] = {"iteration": it, "env_steps": env_steps,
                                    "wall_time": time.perf_counter() - start}
             row |= train
             for t in suite.spec.tasks:
-                row[f"train/{t.name}/success"] = batch.success[batch.task == t.index].float().mean().item()
+                if batch is not None:
+                    row[f"train/{t.name}/success"] = batch.success[batch.task == t.index].float().mean().item()
             last = it == run.iterations - 1
             recorder.set_iteration(it)
             if it % run.eval_every == 0 or last:
                 ev = evaluate(suite, algo, eval_env, all_env, all_starts[1] if all_starts else None,
-                              run, eval_gen)
+                              run, eval_gen, seed=eval_seed + it)
                 row |= ev.metrics
                 final_eval = ev.metrics
-                recorder.rollouts(ev.greedy.task.numpy(), ev.positions, ev.greedy.length.numpy(),
-                                  ev.greedy.success.numpy())
+                assignment = ev.assignment
+                recorder.rollouts(ev.task, ev.positions, ev.length, ev.success)
                 point = {"iteration": it, "env_steps": env_steps, "wall_time": row["wall_time"]}
                 if all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
                     bar = bar or point
@@ -236,7 +301,7 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
             if has_values and (it % run.value_map_every == 0 or last):
                 assert vmap is not None
                 obs = torch.as_tensor(vmap.obs)
-                maps = {t.name: algo.value(obs, algo.context(torch.full((len(obs),), t.index))).numpy()
+                maps = {t.name: algo.value(obs, _task_context(algo, t.index, len(obs), assignment)).numpy()
                         for t in suite.spec.tasks}
                 recorder.value_maps(maps, vmap.mask)
             recorder.scalars({k: v for k, v in row.items() if k not in ("iteration",)})
@@ -253,7 +318,7 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
     finally:
         wall = time.perf_counter() - start
         summary = {
-            "status": status, "algo": spec.algo, "suite": spec.suite, "seed": spec.seed,
+            "status": status, "algo": spec.algo, "label": spec.name, "suite": spec.suite, "seed": spec.seed,
             "iterations": run.iterations, "env_steps": env_steps, "wall_time": wall,
             "eval_trials": run.eval_trials, "success_bar": run.success_bar,
             "final": {n: {k.split("/")[-1]: v for k, v in final_eval.items()

@@ -7,7 +7,8 @@ from mtirl.adversarial import airl_reward
 from mtirl.api import AlgorithmContext
 from mtirl.demos import make_demos
 from mtirl.rollout import collect
-from mtirl_plugins.sgail import SGAIL, SGAILConfig, flat_steps
+from mtirl.imitation import Steps
+from mtirl_plugins.sgail import SGAIL, SGAILConfig
 from mtirl_tasks.grid2 import Grid2
 
 
@@ -41,7 +42,8 @@ def test_generator_reward_is_f_minus_one_minus_beta_log_pi(setup, monkeypatch):
 
     monkeypatch.setattr(algo.learner, "update", capture)
     algo.update(demos, gen)
-    obs, act, ctx, absb = flat_steps(gen)
+    st = Steps.of(gen)
+    obs, act, ctx, absb = st.obs, st.actions, st.context, st.absorbing
     with torch.no_grad():
         f = algo.reward(obs, act, ctx, absb)  # f after the discriminator step (w_{i+1})
         logp = algo.learner.log_prob(obs, ctx, act, absb)
@@ -86,6 +88,6 @@ def test_construction_is_seeded_without_touching_the_global_rng(setup):
     a, b = make(suite, seed=3), make(suite, seed=3)
     after = torch.rand(1)
     assert torch.equal(before, after)
-    assert all(torch.equal(x, y) for x, y in zip(a.f.parameters(), b.f.parameters()))
+    assert all(torch.equal(x, y) for x, y in zip(a.disc.parameters(), b.disc.parameters()))
     c = make(suite, seed=4)
-    assert not all(torch.equal(x, y) for x, y in zip(a.f.parameters(), c.f.parameters()))
+    assert not all(torch.equal(x, y) for x, y in zip(a.disc.parameters(), c.disc.parameters()))

@@ -1,0 +1,148 @@
+"""Tables and learning curves from a finished matrix folder.
+
+Per (variant, suite, task): final greedy success over seeds as the mean with a 95% stratified-
+bootstrap confidence interval and the interquartile mean, from rliable (Agarwal et al. 2021),
+plus the same for success from every start where the suite has them. Curves: success against
+iteration and against environment steps, mean over seeds with a 95% bootstrap band.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mtirl.errors import MtirlError
+from mtirl.record import read_metrics
+
+REPS = 2000
+
+
+def _runs(folder: Path) -> list[dict[str, Any]]:
+    """Every complete run below `folder` (found by its summary.json)."""
+    runs = []
+    for summary_path in sorted(folder.glob("*/*/seed*/summary.json")):
+        try:
+            summary = json.loads(summary_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if summary.get("status") != "complete":
+            continue
+        summary["metrics"] = read_metrics(summary_path.parent / "metrics.jsonl")
+        runs.append(summary)
+    return runs
+
+
+def _interval(scores: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float, float, float]:
+    """scores [n_seeds, n_tasks] -> (mean, mean CI low, mean CI high, IQM, IQM CI... low) via rliable."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    def agg(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)])
+
+    np.random.seed(seed)  # rliable draws from numpy's global generator
+    point, ci = rly.get_interval_estimates({"x": scores}, agg, reps=reps)
+    return point["x"][0], ci["x"][0, 0], ci["x"][1, 0], point["x"][1], ci["x"][0, 1]
+
+
+def make_report(folder: Path) -> list[Path]:
+    runs = _runs(folder)
+    if not runs:
+        raise MtirlError(f"{folder} holds no complete runs (looked for */*/seed*/summary.json)")
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        groups[(r.get("label", r["algo"]), r["suite"])].append(r)
+
+    rows = []
+    for (label, suite), rs in sorted(groups.items()):
+        tasks = list(rs[0]["final"])
+        trials = rs[0]["eval_trials"]
+        for key, what in (("success", f"greedy, {trials} random starts"), ("success_all_starts", "greedy, every start")):
+            if not all(key in r["final"][t] for r in rs for t in tasks):
+                continue
+            scores = np.array([[r["final"][t][key] for t in tasks] for r in rs])  # [seeds, tasks]
+            for i, task in enumerate(tasks + ["all tasks"]):
+                s = scores if task == "all tasks" else scores[:, i:i + 1]
+                mean, lo, hi, iqm, _ = _interval(s)
+                rows.append({"variant": label, "suite": suite, "task": task, "measure": what,
+                             "seeds": len(rs), "mean": mean, "ci_low": lo, "ci_high": hi, "iqm": iqm,
+                             "per_seed": " ".join(f"{v:.3f}" for v in s.mean(1))})
+        bars = [r["first_bar"] for r in rs]
+        reached = [b for b in bars if b]
+        rows.append({"variant": label, "suite": suite, "task": "all tasks",
+                     "measure": f"runs reaching the bar ({rs[0]['success_bar']:.3g} on every task)",
+                     "seeds": len(rs), "mean": len(reached) / len(rs), "ci_low": float("nan"),
+                     "ci_high": float("nan"), "iqm": float("nan"),
+                     "per_seed": " ".join(str(b["iteration"]) if b else "-" for b in bars)})
+
+    csv_path = folder / "table.csv"
+    with csv_path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+    md = ["| variant | suite | task | measure | seeds | mean [95% CI] | IQM | per seed |",
+          "|---|---|---|---|---:|---|---:|---|"]
+    for r in rows:
+        if np.isnan(r["ci_low"]):
+            md.append(f"| {r['variant']} | {r['suite']} | {r['task']} | {r['measure']} | {r['seeds']} "
+                      f"| {r['mean']:.0%} | | iterations: {r['per_seed']} |")
+        else:
+            md.append(f"| {r['variant']} | {r['suite']} | {r['task']} | {r['measure']} | {r['seeds']} "
+                      f"| {r['mean']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] | {r['iqm']:.3f} "
+                      f"| {r['per_seed']} |")
+    md_path = folder / "table.md"
+    md_path.write_text("\n".join(md) + "\n")
+    curves = _curves(folder, groups)
+    return [md_path, csv_path, curves]
+
+
+def _curves(folder: Path, groups: dict[tuple[str, str], list[dict[str, Any]]]) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    suites = sorted({s for _, s in groups})
+    tasks_of = {s: list(next(rs for (_, su), rs in groups.items() if su == s)[0]["final"]) for s in suites}
+    ncols = max(len(t) for t in tasks_of.values())
+    fig, axes = plt.subplots(2 * len(suites), ncols, figsize=(5 * ncols, 3.6 * 2 * len(suites)),
+                             squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    labels = sorted({lab for lab, _ in groups})
+    for si, suite in enumerate(suites):
+        for (label, su), rs in sorted(groups.items()):
+            if su != suite:
+                continue
+            colour = colours[labels.index(label) % len(colours)]
+            for ti, task in enumerate(tasks_of[suite]):
+                key = f"eval/{task}/success"
+                series = [[(row["iteration"], row["env_steps"], row[key]) for row in r["metrics"] if key in row]
+                          for r in rs]
+                n = min(len(s) for s in series)
+                arr = np.array([s[:n] for s in series])  # [seeds, points, 3]
+                its, steps, succ = arr[0, :, 0], arr[:, :, 1].mean(0), arr[:, :, 2]
+                band = np.array([_interval(succ[:, j:j + 1], reps=300)[:3] for j in range(n)])
+                for row_i, x in ((2 * si, its), (2 * si + 1, steps)):
+                    ax = axes[row_i, ti]
+                    ax.plot(x, band[:, 0], color=colour, label=label)
+                    ax.fill_between(x, band[:, 1], band[:, 2], color=colour, alpha=0.2)
+        for ti, task in enumerate(tasks_of[suite]):
+            for row_i, xlabel in ((2 * si, "iteration"), (2 * si + 1, "environment steps")):
+                ax = axes[row_i, ti]
+                ax.set_title(f"{suite}: {task}")
+                ax.set_xlabel(xlabel)
+                ax.set_ylabel("greedy success")
+                ax.set_ylim(-0.02, 1.02)
+                ax.grid(alpha=0.3)
+        axes[2 * si, 0].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path = folder / "curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,52 @@
+"""AIRL: Adversarial Inverse Reinforcement Learning (Fu, Luo and Levine 2018), single task.
+
+One independent model per task, each trained only on its own task's demonstrations (the S-GAIL
+paper's "two AIRL models learning the two tasks separately"); the run reports success per task.
+
+    D(s,a) = exp f(s,a) / (exp f(s,a) + pi(a|s)),   logit = f - log pi
+    R      = log D - log(1 - D) + beta log pi = f - (1 - beta) log pi
+
+beta = 0 (default) is plain AIRL; beta > 0 is "AIRL with the ERC" (S-GAIL's coefficient).
+This f has no shaping term h(s'): the S-GAIL paper's comparison uses the state-action form.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mtirl.adversarial import airl_logit, airl_reward
+from mtirl.api import AlgorithmContext
+from mtirl.config import param
+from mtirl.imitation import AdversarialConfig, AdversarialImitation, PerTask
+
+
+@dataclass(frozen=True)
+class AIRLConfig(AdversarialConfig):
+    """Settings of each single-task AIRL model."""
+
+    beta: float = param(0.0, "ERC coefficient beta (0 = plain AIRL)", ge=0.0, le=1.0)
+    beta_end: float | None = param(None, "beta at the last iteration (none = constant)",
+                                   ge=0.0, le=1.0)
+
+
+class SingleTaskAIRL(AdversarialImitation):
+    """One AIRL model for a one-task suite (its context is the constant 1)."""
+
+    Config = AIRLConfig
+    disc_uses_context = False
+
+    def __init__(self, ctx: AlgorithmContext, config: AIRLConfig | None = None) -> None:
+        super().__init__(ctx, config or AIRLConfig(), ctx_dim=1)
+
+    def logit(self, f, steps, log_pi):
+        return airl_logit(f, log_pi)  # f - log pi
+
+    def pseudo_reward(self, f, steps, log_pi, beta):
+        return airl_reward(f, log_pi, beta)  # f - (1 - beta) log pi
+
+
+class AIRL(PerTask):
+    """AIRL, one independent single-task model per task."""
+
+    Config = AIRLConfig
+    Model = SingleTaskAIRL

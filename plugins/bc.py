@@ -1,0 +1,69 @@
+"""Behaviour cloning: maximum likelihood of the demonstrations, pi(a|s,c) with c the task one-hot.
+
+    max_theta  E_{(s,a,c) ~ demonstrations}[log pi_theta(a|s,c)]      (Adam)
+
+The floor every inverse-RL method must beat. It needs no rollouts and learns no reward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from mtirl.api import Algorithm, AlgorithmContext, Policy, Trajectories
+from mtirl.config import param
+from mtirl.generator import make_policy
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Settings of behaviour cloning."""
+
+    lr: float = param(1e-3, "Adam learning rate", gt=0.0)
+    steps_per_iteration: int = param(10, "full-batch Adam steps per iteration", ge=1)
+    hidden: tuple[int, ...] = param((128, 128), "policy hidden layer widths")
+
+
+class BC(Algorithm):
+    """Behaviour cloning of the task-conditioned policy."""
+
+    Config = BCConfig
+    uses_rollouts = False
+    learns_reward = False
+
+    def __init__(self, ctx: AlgorithmContext, config: BCConfig | None = None) -> None:
+        super().__init__(ctx, config or BCConfig())
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(ctx.seed)
+            self.pi = make_policy(self.spec, self.spec.n_tasks, self.config.hidden)
+        self.opt = torch.optim.Adam(self.pi.parameters(), lr=self.config.lr)
+
+    def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:
+        acted = expert.acted
+        T = expert.horizon
+        obs = expert.obs[:T][acted]
+        ctx = self.context(expert.task).unsqueeze(0).expand(T, -1, -1)[acted]
+        actions = expert.actions[acted]
+        for _ in range(self.config.steps_per_iteration):
+            loss = -self.pi.log_prob(obs, ctx, actions).mean()
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+        with torch.no_grad():
+            entropy = self.pi.distribution(obs, ctx).entropy().mean().item()
+        return {"bc/loss": loss.item(), "gen/entropy": entropy}
+
+    def policy(self) -> Policy:
+        return self.pi
+
+    def reward(self, obs, actions, context, absorbing):
+        raise NotImplementedError("bc learns no reward")
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"pi": self.pi.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.pi.load_state_dict(state["pi"])
+        self.opt.load_state_dict(state["opt"])

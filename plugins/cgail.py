@@ -1,0 +1,40 @@
+"""Conditional GAIL (after Merel et al. 2017): one model for all tasks, conditioned on c.
+
+    D(s,a,c) = sigmoid(logit(s,a,c))       unstructured discriminator, expert = 1
+    pi(a|s,c)
+    R        = -log(1 - D) - lambda_H log pi(a|s,c)
+
+No official code exists; this follows the S-GAIL paper's description of the baseline.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from mtirl.adversarial import gail_reward
+from mtirl.api import AlgorithmContext
+from mtirl.config import param
+from mtirl.imitation import AdversarialConfig, AdversarialImitation
+
+
+@dataclass(frozen=True)
+class CGAILConfig(AdversarialConfig):
+    """Settings of conditional GAIL."""
+
+    entropy_weight: float = param(0.0, "lambda_H, the causal-entropy weight", ge=0.0)
+
+
+class CGAIL(AdversarialImitation):
+    """Conditional GAIL: task-conditioned unstructured discriminator and policy."""
+
+    Config = CGAILConfig
+    disc_uses_context = True
+
+    def __init__(self, ctx: AlgorithmContext, config: CGAILConfig | None = None) -> None:
+        super().__init__(ctx, config or CGAILConfig(), ctx_dim=ctx.spec.n_tasks)
+
+    def logit(self, f, steps, log_pi):
+        return f
+
+    def pseudo_reward(self, f, steps, log_pi, beta):
+        return gail_reward(f) - self.config.entropy_weight * log_pi  # -log(1 - D) + lambda_H H

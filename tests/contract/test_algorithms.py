@@ -1,0 +1,89 @@
+"""Every registered algorithm: a few iterations on grid2, finite losses, metric keys, and a
+state_dict round trip that continues identically."""
+
+import io
+import math
+
+import pytest
+import torch
+
+from mtirl import registry
+from mtirl.api import AlgorithmContext, Policy
+from mtirl.demos import make_demos
+from mtirl.rollout import collect
+from mtirl_tasks.grid2 import Grid2
+
+ALGORITHMS = sorted(registry.entries("algorithm"))
+
+
+@pytest.fixture(scope="module")
+def grid():
+    suite = Grid2()
+    return suite, make_demos(suite, 4, seed=0, terminal="absorbing")
+
+
+def rollouts(suite, algo, seed):
+    if not algo.uses_rollouts:
+        return None
+    env = suite.make_env(4, seed)
+    task = torch.as_tensor(env.task_ids)
+    return collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                   terminal="absorbing", deterministic=False,
+                   generator=torch.Generator().manual_seed(seed))
+
+
+def build(name, suite, seed=0):
+    cls = registry.load_algorithm(name)
+    return cls(AlgorithmContext(suite.spec, seed, 5), cls.Config())
+
+
+@pytest.mark.parametrize("name", ALGORITHMS)
+def test_algorithm_contract(name, grid):
+    suite, demos = grid
+    algo = build(name, suite)
+    assert isinstance(algo.policy(), Policy)
+    for it in range(3):
+        metrics = algo.update(demos, rollouts(suite, algo, it))
+        assert metrics, "update returns metrics"
+        for key, value in metrics.items():
+            assert "/" in key or key == "beta", f"metric {key!r} is not group/name"
+            assert math.isfinite(value), f"{key} = {value}"
+    losses = [k for k in metrics if k.endswith("loss")]
+    assert losses, "at least one loss is reported"
+    if algo.uses_rollouts:
+        assert {"disc/loss", "gen/kl", "gen/entropy", "gen/value_loss"} <= metrics.keys()
+
+    # acting: valid actions for every task's context
+    obs = torch.as_tensor(suite.make_env(3, 0).reset(seed=0)[0])
+    task = torch.tensor([0, 0, 0, 1, 1, 1])
+    ctx = algo.context(task) if algo.n_codes is None else algo.code_context(task % algo.n_codes)
+    acts = algo.policy().act(obs, ctx, deterministic=True)
+    assert acts.shape == (6,) and acts.dtype == torch.int64 and ((acts >= 0) & (acts < 4)).all()
+    if algo.learns_reward:
+        r = algo.reward(obs, acts, ctx, torch.zeros(6, dtype=torch.bool))
+        assert r.shape == (6,) and torch.isfinite(r).all()
+
+    # state_dict round trip through torch.save / torch.load(weights_only=True)
+    batch = rollouts(suite, algo, 7)
+    buf = io.BytesIO()
+    torch.save(algo.state_dict(), buf)
+    buf.seek(0)
+    other = build(name, suite, seed=9)
+    other.load_state_dict(torch.load(buf, weights_only=True))
+    assert algo.update(demos, batch) == other.update(demos, batch)
+    assert_same(algo.state_dict(), other.state_dict())
+
+
+def assert_same(a, b, path="state"):
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), path
+        for k in a:
+            assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), path
+    else:
+        assert a == b, path

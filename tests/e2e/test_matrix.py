@@ -1,0 +1,93 @@
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from mtirl.cli import app
+from mtirl.errors import ConfigError
+from mtirl.matrix import Cell, Variant, parse_seeds, run_matrix, write_index
+
+runner = CliRunner()
+SHORT = {"run.iterations": "2", "run.envs_per_task": "4", "run.eval_every": "1",
+         "run.eval_all_starts": "false"}
+
+
+def test_seed_ranges():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4] and parse_seeds("3") == [3]
+    assert parse_seeds("1,5-6") == [1, 5, 6]
+    for bad in ("3-1", "x", "-2", "1,1"):
+        with pytest.raises(ConfigError):
+            parse_seeds(bad)
+
+
+def test_failing_cell_is_recorded_and_the_rest_complete_then_rerun_skips(tmp_path):
+    good = Variant("sgail", "sgail")
+    # a learning rate this large overflows the optimiser: the run raises at its first update
+    bad = Variant("sgail-diverges", "sgail", {"disc_lr": "1e38", "generator.value_lr": "1e38"})
+    cells = [Cell(v, "grid2", s, {**SHORT, **v.overrides}) for v in (good, bad) for s in (0, 1)]
+    results = run_matrix(cells, tmp_path, jobs=2)
+    status = {r["cell"]: r["status"] for r in results}
+    assert status == {"grid2/sgail/seed0": "complete", "grid2/sgail/seed1": "complete",
+                      "grid2/sgail-diverges/seed0": "failed", "grid2/sgail-diverges/seed1": "failed"}
+    err = (tmp_path / "grid2" / "sgail-diverges" / "seed0" / "error.txt").read_text()
+    assert err.startswith("RuntimeError: value cannot be converted") and "Traceback" in err
+    write_index(tmp_path, cells, results)
+    index = json.loads((tmp_path / "matrix.json").read_text())
+    assert sorted(e["status"] for e in index) == ["complete", "complete", "failed", "failed"]
+
+    before = (tmp_path / "grid2" / "sgail" / "seed0" / "metrics.jsonl").stat().st_mtime_ns
+    again = run_matrix(cells, tmp_path, jobs=1)
+    status = {r["cell"]: r["status"] for r in again}
+    assert status["grid2/sgail/seed0"] == "skipped" and status["grid2/sgail/seed1"] == "skipped"
+    assert status["grid2/sgail-diverges/seed0"] == "failed"
+    assert (tmp_path / "grid2" / "sgail" / "seed0" / "metrics.jsonl").stat().st_mtime_ns == before
+
+
+def test_matrix_file_variants_and_report(tmp_path):
+    spec = tmp_path / "m.toml"
+    spec.write_text("""
+[matrix]
+suites = ["grid2"]
+seeds = "0-2"
+set = { "run.iterations" = 3, "run.envs_per_task" = 4, "run.eval_every" = 1 }
+
+[variants.sgail]
+algo = "sgail"
+set = { beta = 0.0 }
+
+[variants.sgail-erc]
+algo = "sgail"
+set = { beta = 0.9, beta_end = 0.6 }
+
+[variants.bc]
+algo = "bc"
+""")
+    out = tmp_path / "mx"
+    result = runner.invoke(app, ["matrix", "--file", str(spec), "--jobs", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    cfg = json.loads((out / "grid2" / "sgail-erc" / "seed1" / "config.json").read_text())
+    assert cfg["algorithm"]["beta"] == 0.9 and cfg["algorithm"]["beta_end"] == 0.6
+    assert cfg["run"]["iterations"] == 3 and cfg["label"] == "sgail-erc"
+    result = runner.invoke(app, ["report", str(out)], terminal_width=250)
+    assert result.exit_code == 0, result.output
+    assert (out / "curves.png").stat().st_size > 10_000
+    import csv
+
+    rows = list(csv.DictReader((out / "table.csv").open()))
+    row = next(r for r in rows if r["variant"] == "bc" and r["task"] == "top_right"
+               and "random" in r["measure"])
+    finals = [json.loads((out / "grid2" / "bc" / f"seed{k}" / "summary.json").read_text())
+              ["final"]["top_right"]["success"] for k in range(3)]
+    assert float(row["mean"]) == pytest.approx(np.mean(finals))
+    assert float(row["ci_low"]) <= float(row["mean"]) <= float(row["ci_high"])
+    assert int(row["seeds"]) == 3
+
+
+def test_matrix_refuses_bad_input_before_running(tmp_path):
+    result = runner.invoke(app, ["matrix", "--algos", "sgail,nope", "--out", str(tmp_path / "m")])
+    assert result.exit_code == 2 and "unknown algorithm 'nope'" in result.output
+    result = runner.invoke(app, ["matrix", "--algos", "sgail", "--seeds", "3-1",
+                                 "--out", str(tmp_path / "m")])
+    assert result.exit_code == 2 and "empty" in result.output
+    assert not (tmp_path / "m").exists()
