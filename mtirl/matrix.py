@@ -95,7 +95,10 @@ def load_matrix_file(path: Path) -> tuple[list[Variant], list[str] | None, str |
     variants = []
     for name, body in data.get("variants", {}).items():
         if "algo" not in body:
-            raise ConfigError(f"matrix file {path}: variant {name!r} has no 'algo'")
+            nested = [k for k, v in body.items() if isinstance(v, dict)]
+            hint = (f" (a dot in a TOML key nests tables: quote the name, "
+                    f'[variants."{name}.{nested[0]}"])' if nested else "")
+            raise ConfigError(f"matrix file {path}: variant {name!r} has no 'algo'{hint}")
         variants.append(Variant(name, str(body["algo"]), _strings(body.get("set", {}), name)))
     suites = head.get("suites")
     seeds = head.get("seeds")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import uuid
+from datetime import timedelta
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -74,7 +75,12 @@ class Recorder:
         self.path = path
         self.spec = spec
         self.scene = scene
-        self.rec = rr.RecordingStream("mtirl", recording_id=str(uuid.uuid4()))
+        # Rows are batched into chunks for up to 2 s: each chunk carries about a kilobyte of
+        # schema, so per-row chunks would make a 150-iteration recording several MB.
+        batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=2),
+                                        flush_num_bytes=8 * 1024 * 1024, flush_num_rows=1_000_000)
+        self.rec = rr.RecordingStream("mtirl", recording_id=str(uuid.uuid4()),
+                                      batcher_config=batcher)
         self.rec.save(str(path), default_blueprint=blueprint(
             spec, has_scene=scene is not None, has_values=has_values))
         self.rec.log("run", rr.TextDocument(run_name), static=True)

@@ -129,6 +129,8 @@ def _curves(folder: Path, groups: dict[tuple[str, str], list[dict[str, Any]]]) -
                 its, steps, succ = arr[0, :, 0], arr[:, :, 1].mean(0), arr[:, :, 2]
                 band = np.array([_interval(succ[:, j:j + 1], reps=300)[:3] for j in range(n)])
                 for row_i, x in ((2 * si, its), (2 * si + 1, steps)):
+                    if row_i == 2 * si + 1 and steps.max() == 0:
+                        continue  # learns from the demonstrations alone: no environment steps
                     ax = axes[row_i, ti]
                     ax.plot(x, band[:, 0], color=colour, label=label)
                     ax.fill_between(x, band[:, 1], band[:, 2], color=colour, alpha=0.2)

@@ -91,3 +91,15 @@ def test_matrix_refuses_bad_input_before_running(tmp_path):
                                  "--out", str(tmp_path / "m")])
     assert result.exit_code == 2 and "empty" in result.output
     assert not (tmp_path / "m").exists()
+
+
+def test_dotted_variant_name_gets_a_quoting_hint(tmp_path):
+    from mtirl.matrix import load_matrix_file
+
+    path = tmp_path / "m.toml"
+    path.write_text('[variants.sgail-b0.9]\nalgo = "sgail"\n')
+    with pytest.raises(ConfigError, match=r'quote the name, \[variants."sgail-b0.9"\]'):
+        load_matrix_file(path)
+    path.write_text('[variants."sgail-b0.9"]\nalgo = "sgail"\nset = { beta = 0.9 }\n')
+    variants, *_ = load_matrix_file(path)
+    assert variants[0].name == "sgail-b0.9" and variants[0].overrides == {"beta": "0.9"}
