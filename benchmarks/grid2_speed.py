@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from mtirl_tasks.grid2 import Grid2
 
 from mtirl.runner import execute, resolve
-from mtirl_tasks.grid2 import Grid2
 
 
 def env_steps_per_second(batch: int, repeats: int, steps: int = 25) -> list[float]:
@@ -69,7 +69,8 @@ def main() -> None:
             spec = resolve("sgail", "grid2", seed, {})
             summary = execute(spec, Path(tmp))
             fb = summary["first_bar"]
-            runs.append({"seed": seed, "first_bar": fb, "wall_time": summary["wall_time"],
+            runs.append({"seed": seed, "first_bar": fb, "bar_held": summary["bar_held"],
+                         "wall_time": summary["wall_time"],
                          "env_steps": summary["env_steps"],
                          "throughput": summary["env_steps"] / summary["wall_time"],
                          "final": summary["final"]})
@@ -88,18 +89,27 @@ def main() -> None:
     lines = ["# grid2 speed", "", f"Command: `{result['command']}`", "",
              "## Raw batched environment (random actions, median of repeats)", "",
              "| batch | steps/s (median) | min | max |", "|---:|---:|---:|---:|"]
-    lines += [f"| {r['batch']} | {r['median']:,.0f} | {r['min']:,.0f} | {r['max']:,.0f} |" for r in env_rows]
-    lines += ["", "## S-GAIL with defaults: time until both tasks first reach 39/40 (greedy, 40 random starts)",
-              "", "| seed | iterations | env steps | wall time (s) | training steps/s | final bottom_left | final top_right | all-starts bottom_left | all-starts top_right |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += [f"| {r['batch']} | {r['median']:,.0f} | {r['min']:,.0f} | {r['max']:,.0f} |"
+              for r in env_rows]
+    lines += ["", "## S-GAIL with defaults, one run at a time", "",
+              "First: the first evaluation at which both tasks reach 39/40 (greedy, 40 random "
+              "starts); held: the first of 3 evaluations in a row at the bar. Final: the last "
+              "evaluation (40 random starts, and every start).", "",
+              "| seed | first: iteration | env steps | wall (s) | held: iteration | wall (s) "
+              "| training steps/s | final | final, every start |",
+              "|---:|---:|---:|---:|---:|---:|---:|---|---|"]
+
+    def count(f: dict, task: str) -> str:
+        return f"{round(f[task]['success'] * 40)}/40"
+
     for r in runs:
-        fb = r["first_bar"]
-        f = r["final"]
-        cols = [str(fb["iteration"]), f"{fb['env_steps']:,}", f"{fb['wall_time']:.1f}"] if fb else ["not reached"] * 3
-        lines.append(f"| {r['seed']} | " + " | ".join(cols) + f" | {r['throughput']:,.0f} | "
-                     f"{round(f['bottom_left']['success'] * 40)}/40 | {round(f['top_right']['success'] * 40)}/40 | "
-                     f"{f['bottom_left'].get('success_all_starts', float('nan')):.1%} | "
-                     f"{f['top_right'].get('success_all_starts', float('nan')):.1%} |")
+        fb, held, f = r["first_bar"], r["bar_held"], r["final"]
+        first = ([str(fb["iteration"]), f"{fb['env_steps']:,}", f"{fb['wall_time']:.1f}"]
+                 if fb else ["not reached", "", ""])
+        hold = [str(held["iteration"]), f"{held['wall_time']:.1f}"] if held else ["not held", ""]
+        every = " / ".join(f"{f[t].get('success_all_starts', float('nan')):.1%}" for t in f)
+        lines.append(f"| {r['seed']} | " + " | ".join(first + hold) + f" | {r['throughput']:,.0f} | "
+                     + " / ".join(count(f, t) for t in f) + f" | {every} |")
     med = result["sgail_median_time_to_bar"]
     lines += ["", f"Median wall time to the bar: {med:.1f} s" if med is not None else
               f"The bar was reached in {result['runs_reaching_bar']} runs; no median.", ""]

@@ -8,7 +8,14 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console, Group
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 from mtirl import registry
@@ -101,7 +108,8 @@ def run(
     seed: Annotated[int, typer.Option(help="run seed")] = 0,
     iterations: Annotated[int | None, typer.Option(help="training iterations")] = None,
     set_: Annotated[list[str] | None, typer.Option(
-        "--set", help="override a config value: key=value (algorithm), run.key=value, suite.key=value")] = None,
+        "--set", help="override a config value: key=value (algorithm), run.key=value, "
+        "suite.key=value")] = None,
     out: Annotated[Path, typer.Option(help="output root")] = Path("runs"),
     force: Annotated[bool, typer.Option(help="replace an existing run in the output folder")] = False,
 ) -> None:
@@ -167,7 +175,8 @@ def run(
 
 @app.command()
 def matrix(
-    algos: Annotated[str | None, typer.Option(help="comma-separated algorithms (each its own variant)")] = None,
+    algos: Annotated[str | None, typer.Option(
+        help="comma-separated algorithms (each its own variant)")] = None,
     suites: Annotated[str | None, typer.Option(help="comma-separated suites")] = None,
     seeds: Annotated[str | None, typer.Option(help="seeds: N, A-B or a comma list")] = None,
     file: Annotated[Path | None, typer.Option(help="TOML matrix file with named variants")] = None,
@@ -178,8 +187,15 @@ def matrix(
     """Run every cell of algorithm (or variant) x suite x seed, skipping finished cells."""
     from rich.live import Live
 
-    from mtirl.matrix import (Variant, cells_of, default_jobs, load_matrix_file, parse_seeds,
-                              run_matrix, write_index)
+    from mtirl.matrix import (
+        Variant,
+        cells_of,
+        default_jobs,
+        load_matrix_file,
+        parse_seeds,
+        run_matrix,
+        write_index,
+    )
     from mtirl.runner import resolve
 
     try:

@@ -212,6 +212,25 @@ def single_task_spec(spec: SuiteSpec, task: TaskSpec) -> SuiteSpec:
     return dataclasses.replace(spec, tasks=(dataclasses.replace(task, index=0),))
 
 
+def route(context: torch.Tensor, models: list[Algorithm],
+          fn: Callable[[Algorithm, torch.Tensor], torch.Tensor | None]) -> torch.Tensor | None:
+    """Apply fn(model_i, idx) to the rows whose context is task i's one-hot and merge the results
+    (None if any model returns None)."""
+    task = context.argmax(-1)
+    out = None
+    for i, model in enumerate(models):
+        idx = (task == i).nonzero(as_tuple=True)[0]
+        if len(idx) == 0:
+            continue
+        part = fn(model, idx)
+        if part is None:
+            return None
+        if out is None:
+            out = torch.zeros((context.shape[0], *part.shape[1:]), dtype=part.dtype)
+        out[idx] = part
+    return out
+
+
 class _RoutedPolicy:
     """Acts with model i for the episodes whose context is task i's one-hot."""
 
@@ -219,19 +238,8 @@ class _RoutedPolicy:
         self.models = models
 
     def act(self, obs, context, *, deterministic, generator=None):
-        task = context.argmax(-1)
-        out = None
-        for i, model in enumerate(self.models):
-            idx = (task == i).nonzero(as_tuple=True)[0]
-            if len(idx) == 0:
-                continue
-            ones = torch.ones(len(idx), 1)
-            a = model.policy().act(obs[idx], ones, deterministic=deterministic, generator=generator)
-            if out is None:
-                out = torch.zeros((obs.shape[0], *a.shape[1:]), dtype=a.dtype)
-            out[idx] = a
-        assert out is not None
-        return out
+        return route(context, self.models, lambda m, i: m.policy().act(
+            obs[i], torch.ones(len(i), 1), deterministic=deterministic, generator=generator))
 
 
 class PerTask(Algorithm):
@@ -269,28 +277,12 @@ class PerTask(Algorithm):
     def policy(self) -> Policy:
         return self._policy
 
-    def _route(self, fn: Callable[[Algorithm, torch.Tensor], torch.Tensor | None],
-               context: torch.Tensor) -> torch.Tensor | None:
-        task = context.argmax(-1)
-        out = None
-        for i, model in enumerate(self.models):
-            idx = (task == i).nonzero(as_tuple=True)[0]
-            if len(idx) == 0:
-                continue
-            v = fn(model, idx)
-            if v is None:
-                return None
-            if out is None:
-                out = torch.zeros(context.shape[0], dtype=v.dtype)
-            out[idx] = v
-        return out
-
     def reward(self, obs, actions, context, absorbing):
-        return self._route(lambda m, i: m.reward(obs[i], actions[i], torch.ones(len(i), 1),
-                                                 absorbing[i]), context)
+        return route(context, self.models, lambda m, i: m.reward(
+            obs[i], actions[i], torch.ones(len(i), 1), absorbing[i]))
 
     def value(self, obs, context):
-        return self._route(lambda m, i: m.value(obs[i], torch.ones(len(i), 1)), context)
+        return route(context, self.models, lambda m, i: m.value(obs[i], torch.ones(len(i), 1)))
 
     def state_dict(self) -> dict[str, Any]:
         return {"models": [m.state_dict() for m in self.models]}

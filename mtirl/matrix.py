@@ -148,7 +148,8 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
 Callback = Callable[[str, Cell, dict[str, Any] | None], None]
 
 
-def run_matrix(cells: list[Cell], out: Path, *, jobs: int, on_event: Callback | None = None) -> list[dict[str, Any]]:
+def run_matrix(cells: list[Cell], out: Path, *, jobs: int,
+               on_event: Callback | None = None) -> list[dict[str, Any]]:
     """Run every cell, `jobs` at a time (jobs = 1 runs them in this process, in order)."""
     out.mkdir(parents=True, exist_ok=True)
     results: list[dict[str, Any]] = []

@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 import math
 import uuid
-from datetime import timedelta
 from collections.abc import Mapping, Sequence
+from datetime import timedelta
 from pathlib import Path
 from typing import IO, Any
 

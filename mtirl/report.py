@@ -37,8 +37,10 @@ def _runs(folder: Path) -> list[dict[str, Any]]:
     return runs
 
 
-def _interval(scores: np.ndarray, reps: int = REPS, seed: int = 0) -> tuple[float, float, float, float, float]:
-    """scores [n_seeds, n_tasks] -> (mean, mean CI low, mean CI high, IQM, IQM CI... low) via rliable."""
+def _interval(scores: np.ndarray, reps: int = REPS,
+              seed: int = 0) -> tuple[float, float, float, float, float]:
+    """scores [n_seeds, n_tasks] -> (mean, its CI low, its CI high, IQM, IQM CI low), by rliable's
+    stratified bootstrap (seeded, so a report is reproducible)."""
     from rliable import library as rly
     from rliable import metrics
 
@@ -62,7 +64,9 @@ def make_report(folder: Path) -> list[Path]:
     for (label, suite), rs in sorted(groups.items()):
         tasks = list(rs[0]["final"])
         trials = rs[0]["eval_trials"]
-        for key, what in (("success", f"greedy, {trials} random starts"), ("success_all_starts", "greedy, every start")):
+        measures = (("success", f"greedy, {trials} random starts"),
+                    ("success_all_starts", "greedy, every start"))
+        for key, what in measures:
             if not all(key in r["final"][t] for r in rs for t in tasks):
                 continue
             scores = np.array([[r["final"][t][key] for t in tasks] for r in rs])  # [seeds, tasks]
@@ -122,8 +126,8 @@ def _curves(folder: Path, groups: dict[tuple[str, str], list[dict[str, Any]]]) -
             colour = colours[labels.index(label) % len(colours)]
             for ti, task in enumerate(tasks_of[suite]):
                 key = f"eval/{task}/success"
-                series = [[(row["iteration"], row["env_steps"], row[key]) for row in r["metrics"] if key in row]
-                          for r in rs]
+                series = [[(row["iteration"], row["env_steps"], row[key])
+                           for row in r["metrics"] if key in row] for r in rs]
                 n = min(len(s) for s in series)
                 arr = np.array([s[:n] for s in series])  # [seeds, points, 3]
                 its, steps, succ = arr[0, :, 0], arr[:, :, 1].mean(0), arr[:, :, 2]

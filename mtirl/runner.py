@@ -9,8 +9,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
-import os
 import math
+import os
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import Algorithm, AlgorithmContext, Suite, Trajectories
+from mtirl.api import Algorithm, AlgorithmContext, Suite
 from mtirl.config import apply_overrides, param, to_dict
 from mtirl.demos import get_demos
 from mtirl.errors import ConfigError, RunDirError
@@ -279,7 +279,8 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False,
             row |= train
             for t in suite.spec.tasks:
                 if batch is not None:
-                    row[f"train/{t.name}/success"] = batch.success[batch.task == t.index].float().mean().item()
+                    mine = batch.task == t.index
+                    row[f"train/{t.name}/success"] = batch.success[mine].float().mean().item()
             last = it == run.iterations - 1
             recorder.set_iteration(it)
             if it % run.eval_every == 0 or last:

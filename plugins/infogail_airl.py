@@ -14,11 +14,11 @@ import math
 from dataclasses import dataclass
 
 import torch
+from mtirl_plugins.infogail import InfoGAIL, InfoGAILConfig
 
 from mtirl.adversarial import airl_logit, airl_reward
 from mtirl.config import param
 from mtirl.imitation import Steps
-from mtirl_plugins.infogail import InfoGAIL, InfoGAILConfig
 
 
 @dataclass(frozen=True)

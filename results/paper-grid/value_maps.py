@@ -18,11 +18,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import torch
+from mtirl_tasks.grid2 import GOALS, PUDDLES
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext
 from mtirl.config import from_dict
-from mtirl_tasks.grid2 import GOALS, PUDDLES
 
 
 def load(run: Path):

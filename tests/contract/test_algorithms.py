@@ -6,12 +6,12 @@ import math
 
 import pytest
 import torch
+from mtirl_tasks.grid2 import Grid2
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext, Policy
 from mtirl.demos import make_demos
 from mtirl.rollout import collect
-from mtirl_tasks.grid2 import Grid2
 
 ALGORITHMS = sorted(registry.entries("algorithm"))
 

@@ -3,6 +3,12 @@ import math
 import numpy as np
 import pytest
 import torch
+from mtirl_plugins.airl import AIRL
+from mtirl_plugins.cgail import CGAIL
+from mtirl_plugins.gail import GAIL
+from mtirl_plugins.infogail import InfoGAIL, mutual_information_bound
+from mtirl_plugins.infogail_airl import InfoGAILAIRL
+from mtirl_tasks.grid2 import Grid2
 
 from mtirl.adversarial import gail_reward
 from mtirl.api import AlgorithmContext
@@ -10,12 +16,6 @@ from mtirl.demos import make_demos
 from mtirl.imitation import Steps
 from mtirl.rollout import collect
 from mtirl.runner import RunConfig, evaluate
-from mtirl_plugins.airl import AIRL
-from mtirl_plugins.cgail import CGAIL
-from mtirl_plugins.gail import GAIL
-from mtirl_plugins.infogail import InfoGAIL, mutual_information_bound
-from mtirl_plugins.infogail_airl import InfoGAILAIRL
-from mtirl_tasks.grid2 import Grid2
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 import pytest
+from mtirl_plugins.sgail import SGAILConfig
 
 from mtirl.config import apply_overrides, describe_rows, from_dict, parse_set_options, to_dict
 from mtirl.errors import ConfigError
-from mtirl_plugins.sgail import SGAILConfig
 
 
 def test_overrides_coerce_types_and_nest():

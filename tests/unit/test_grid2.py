@@ -1,10 +1,10 @@
 import gymnasium as gym
-from gymnasium.utils.env_checker import check_env
 import numpy as np
 import torch
+from gymnasium.utils.env_checker import check_env
+from mtirl_tasks.grid2 import DIST, FREE, GOALS, PUDDLES, Grid2, GridVectorEnv, start_cells, tabular
 
 from mtirl.rollout import collect
-from mtirl_tasks.grid2 import DIST, FREE, GOALS, PUDDLES, Grid2, GridVectorEnv, start_cells, tabular
 
 
 def make(cells, task=0, horizon=25):

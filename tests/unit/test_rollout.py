@@ -1,8 +1,8 @@
 import numpy as np
 import torch
+from mtirl_tasks.grid2 import GridVectorEnv
 
 from mtirl.rollout import collect
-from mtirl_tasks.grid2 import GridVectorEnv
 
 
 class Fixed:

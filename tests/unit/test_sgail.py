@@ -2,14 +2,14 @@ import io
 
 import pytest
 import torch
+from mtirl_plugins.sgail import SGAIL, SGAILConfig
+from mtirl_tasks.grid2 import Grid2
 
 from mtirl.adversarial import airl_reward
 from mtirl.api import AlgorithmContext
 from mtirl.demos import make_demos
-from mtirl.rollout import collect
 from mtirl.imitation import Steps
-from mtirl_plugins.sgail import SGAIL, SGAILConfig
-from mtirl_tasks.grid2 import Grid2
+from mtirl.rollout import collect
 
 
 @pytest.fixture(scope="module")
