@@ -112,9 +112,11 @@ def run(
         "suite.key=value")] = None,
     out: Annotated[Path, typer.Option(help="output root")] = Path("runs"),
     force: Annotated[bool, typer.Option(help="replace an existing run in the output folder")] = False,
+    resume: Annotated[bool, typer.Option(help="continue the run in the output folder from its last "
+                                         "checkpoint")] = False,
 ) -> None:
     """Train one algorithm on one suite, with a live progress bar; writes metrics and a recording."""
-    from mtirl.runner import execute, resolve, run_dir
+    from mtirl.runner import Interrupted, execute, resolve, run_dir
 
     try:
         spec = resolve(algo, suite, seed, parse_set_options(set_ or []), iterations)
@@ -138,15 +140,20 @@ def run(
                 for n in names if f"eval/{n}/success" in latest)
             progress.update(bar, completed=it + 1, status=status)
 
+        if force and resume:
+            raise _fail("--force and --resume exclude each other")
         try:
-            summary = execute(spec, out, force=force, progress=on_iteration)
+            summary = execute(spec, out, force=force, resume=resume, progress=on_iteration)
         except MtirlError as exc:
             raise _fail(exc) from None
         except FloatingPointError as exc:
-            raise _fail(f"numerical fault: {exc}") from None
-        except KeyboardInterrupt:
-            err_console.print(f"interrupted; partial results in {path}")
-            raise typer.Exit(130) from None
+            err_console.print(f"[bold red]numerical fault:[/] {exc}; the last good checkpoint is "
+                              f"kept in {path}", soft_wrap=True)
+            raise typer.Exit(1) from None
+        except Interrupted as exc:
+            err_console.print(f"interrupted by {exc}: checkpoint written; continue with "
+                              f"--resume (run folder {path})", soft_wrap=True)
+            raise typer.Exit(exc.exit_code) from None
 
     trials = summary["eval_trials"]
     table = Table("task", "greedy", "sampled", "all starts", "true return", title="final evaluation",

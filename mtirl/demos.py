@@ -64,19 +64,52 @@ def load_demos(path: Path) -> tuple[Trajectories, dict[str, Any]]:
     except FileNotFoundError:
         raise MtirlError(f"demonstration file {path} does not exist") from None
     except Exception as exc:
-        raise MtirlError(f"demonstration file {path} is unreadable ({type(exc).__name__}: {exc})") from None
-    meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else {}
+        raise MtirlError(f"demonstration file {path} is unreadable ({type(exc).__name__}: {exc}); "
+                         "delete it to regenerate") from None
+    try:
+        meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else {}
+    except json.JSONDecodeError:
+        raise MtirlError(f"demonstration file {path} is malformed: unreadable metadata") from None
     try:
         return Trajectories.from_numpy(arrays), meta
     except MtirlError as exc:
         raise MtirlError(f"demonstration file {path} is malformed: {exc}") from None
 
 
+def validate_demos(demos: Trajectories, suite: Suite, path: Path) -> None:
+    """Check a demonstration batch against the suite: sizes, task ids, action range."""
+    spec = suite.spec
+
+    def bad(why: str) -> MtirlError:
+        return MtirlError(f"demonstration file {path} is malformed: {why}")
+
+    if demos.obs.shape[-1] != spec.obs_dim:
+        raise bad(f"observations have {demos.obs.shape[-1]} numbers, suite {spec.name} has {spec.obs_dim}")
+    if demos.horizon != spec.horizon:
+        raise bad(f"episodes are padded to {demos.horizon} steps, the suite's horizon is {spec.horizon}")
+    if demos.n_episodes == 0:
+        raise bad("it holds no episodes")
+    if (demos.task < 0).any() or (demos.task >= spec.n_tasks).any():
+        raise bad(f"task ids {sorted(set(demos.task.tolist()))} are outside 0..{spec.n_tasks - 1}")
+    if not torch.isfinite(demos.obs).all():
+        raise bad("observations hold NaN or infinity")
+    if spec.discrete:
+        if demos.actions.dtype != torch.int64:
+            raise bad(f"actions have dtype {demos.actions.dtype}, expected int64")
+        acted = demos.actions[demos.acted]
+        if (acted < 0).any() or (acted >= spec.action_dim).any():
+            raise bad(f"actions outside 0..{spec.action_dim - 1}")
+
+
 def get_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -> tuple[Trajectories, Path]:
-    """Load the cached demonstrations for this key, generating and caching them if absent."""
+    """Load the cached demonstrations for this key, generating and caching them if absent.
+
+    A cached file that cannot be read or does not fit the suite is an error (the file is left
+    in place for inspection; delete it to regenerate)."""
     path = demo_path(suite, per_task, seed, terminal)
     if path.exists():
         demos, meta = load_demos(path)
+        validate_demos(demos, suite, path)
         if meta == demo_key(suite, per_task, seed, terminal):
             return demos, path
     demos = make_demos(suite, per_task, seed, terminal)

@@ -136,7 +136,12 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         spec = spec.with_label(cell.variant.name)
         if is_complete(path, spec.resolved()):
             return {"cell": cell.label, "status": "skipped"}
-        summary = execute(spec, out, force=True)
+        try:
+            same = json.loads((path / "config.json").read_text()) == spec.resolved()
+        except (OSError, json.JSONDecodeError):
+            same = False
+        # an unfinished cell of the same config resumes from its checkpoint
+        summary = execute(spec, out, resume=same, force=not same)
         return {"cell": cell.label, "status": "complete", "summary": summary}
     except Exception as exc:  # a cell's failure must not stop the matrix
         path.mkdir(parents=True, exist_ok=True)

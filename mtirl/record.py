@@ -71,7 +71,7 @@ class Recorder:
     """One RecordingStream per run, saved to ``recording.rrd`` (never the global recording)."""
 
     def __init__(self, path: Path, spec: SuiteSpec, scene: Scene | None, has_values: bool,
-                 *, run_name: str) -> None:
+                 *, run_name: str, recording_id: str | None = None) -> None:
         self.path = path
         self.spec = spec
         self.scene = scene
@@ -79,7 +79,7 @@ class Recorder:
         # schema, so per-row chunks would make a 150-iteration recording several MB.
         batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=2),
                                         flush_num_bytes=8 * 1024 * 1024, flush_num_rows=1_000_000)
-        self.rec = rr.RecordingStream("mtirl", recording_id=str(uuid.uuid4()),
+        self.rec = rr.RecordingStream("mtirl", recording_id=recording_id or str(uuid.uuid4()),
                                       batcher_config=batcher)
         self.rec.save(str(path), default_blueprint=blueprint(
             spec, has_scene=scene is not None, has_values=has_values))
@@ -149,12 +149,47 @@ class Recorder:
         self.rec.disconnect()
 
 
+def repair_rrd(path: Path) -> bool:
+    """Cut a torn last message off an ``.rrd`` file (a run killed while writing); True if cut.
+
+    The file is a 12-byte header, then messages ``[kind u64, length u64, payload]``; kind 0 ends
+    the stream (a footer may follow). A message running past the end of the file is torn.
+    """
+    import struct
+
+    data = path.read_bytes()
+    off = 12
+    while off + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, off)
+        if kind == 0:
+            return False
+        if off + 16 + length > len(data):
+            break
+        off += 16 + length
+    if off == len(data):
+        return False
+    with path.open("r+b") as fh:
+        fh.truncate(off)
+    return True
+
+
+def segments(run_dir: Path) -> list[Path]:
+    """A run's recording files in order: ``recording.rrd``, then ``recording.2.rrd``... (one more
+    per resume; they share one recording id, so the viewer shows them as one recording)."""
+    def number(p: Path) -> int:
+        parts = p.name.split(".")
+        return int(parts[1]) if len(parts) == 3 and parts[1].isdigit() else 1
+    return sorted(run_dir.glob("recording*.rrd"), key=number)
+
+
 def read_scalars(path: Path, timeline: str = "iteration") -> dict[str, list[tuple[int, float]]]:
-    """Every scalar series in a recording: entity path -> [(time, value)], sorted by time."""
+    """Every scalar series in a recording file, or in all of a run folder's segments:
+    entity path -> [(time, value)], sorted by time."""
     from rerun.chunk import RrdReader
 
     out: dict[str, list[tuple[int, float]]] = {}
-    for chunk in RrdReader(str(path)).stream():
+    paths = segments(path) if path.is_dir() else [path]
+    for chunk in (c for p in paths for c in RrdReader(str(p)).stream()):
         batch = chunk.to_record_batch()
         names = batch.schema.names
         if "Scalars:scalars" not in names or timeline not in names:

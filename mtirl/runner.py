@@ -11,7 +11,10 @@ import itertools
 import json
 import math
 import os
+import signal
+import threading
 import time
+import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,11 +24,11 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import Algorithm, AlgorithmContext, Suite
+from mtirl.api import Algorithm, AlgorithmContext, Suite, Trajectories
 from mtirl.config import apply_overrides, param, to_dict
 from mtirl.demos import get_demos
-from mtirl.errors import ConfigError, RunDirError
-from mtirl.record import MetricsWriter, Recorder
+from mtirl.errors import ConfigError, MtirlError, RunDirError
+from mtirl.record import MetricsWriter, Recorder, repair_rrd
 from mtirl.rollout import collect
 
 
@@ -47,6 +50,7 @@ class RunConfig:
     success_bar: float = param(0.975, "success fraction per task that counts as solved (39/40)",
                                ge=0.0, le=1.0)
     bar_hold: int = param(3, "consecutive evaluations at the bar that count as holding it", ge=1)
+    checkpoint_every: int = param(10, "write checkpoint.pt every N iterations (and at the end)", ge=1)
     threads: int = param(1, "torch intra-op threads (1 is fastest for these small networks)", ge=1)
 
 
@@ -210,11 +214,62 @@ def _task_context(algo: Algorithm, task: int, n: int, assignment: list[int] | No
     return algo.code_context(torch.full((n,), code))
 
 
-def save_checkpoint(path: Path, algo: Algorithm, iteration: int) -> None:
-    """Write the algorithm's state atomically (temporary file, then rename)."""
+CHECKPOINT_FORMAT = 1
+
+
+def save_checkpoint(path: Path, algo: Algorithm, loop: dict[str, Any]) -> None:
+    """Write the algorithm's state and the loop's atomically (temporary file, then rename)."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"iteration": iteration, "algorithm": algo.state_dict()}, tmp)
+    torch.save({"format": CHECKPOINT_FORMAT, "loop": loop, "algorithm": algo.state_dict()}, tmp)
     os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True``: nothing from disk is unpickled."""
+    try:
+        state = torch.load(path, weights_only=True)
+    except Exception as exc:
+        raise MtirlError(f"checkpoint {path} is unreadable ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise MtirlError(f"checkpoint {path} is not an mtirl checkpoint of format {CHECKPOINT_FORMAT}")
+    return state
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM stopped the run at an iteration boundary."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class _StopFlag:
+    """SIGINT/SIGTERM set a flag the loop checks after each iteration; a second SIGINT raises
+    KeyboardInterrupt at once. Handlers are installed only in the main thread."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopFlag:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 ProgressFn = Callable[[int, dict[str, Any]], None]
@@ -226,113 +281,198 @@ def _check_finite(metrics: Mapping[str, float], iteration: int) -> None:
             raise FloatingPointError(f"{key} became {value} at iteration {iteration}")
 
 
-def execute(spec: RunSpec, out: Path, *, force: bool = False,
+def _truncate_rows(path: Path, next_iteration: int) -> None:
+    """Keep the JSON-lines rows of iterations before `next_iteration` (drops a torn last line)."""
+    if not path.exists():
+        return
+    keep = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            break
+        if row.get("iteration", -1) < next_iteration:
+            keep.append(line)
+    path.write_text("".join(k + "\n" for k in keep), encoding="utf-8")
+
+
+def execute(spec: RunSpec, out: Path, *, force: bool = False, resume: bool = False,
             progress: ProgressFn | None = None) -> dict[str, Any]:
-    """Run `spec` to completion, writing its folder under `out`; returns the summary."""
+    """Run `spec` to completion, writing its folder under `out`; returns the summary.
+
+    With `resume`, a run folder holding the same config continues from its last checkpoint and
+    ends with the same metrics, row for row, as the run left alone would have. SIGINT and
+    SIGTERM stop the run at the end of the current iteration with a checkpoint written, the
+    recording closed and the summary marked interrupted; :class:`Interrupted` is then raised.
+    """
     run = spec.run
     path = run_dir(out, spec)
-    prepare_dir(path, spec, force=force)
-    (path / "config.json").write_text(json.dumps(spec.resolved(), indent=2) + "\n")
+    ckpt_path = path / "checkpoint.pt"
+    state = None
+    if resume and (path / "config.json").exists():
+        try:
+            old = json.loads((path / "config.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            old = None
+        if old != spec.resolved():
+            raise RunDirError(f"{path} holds a run with a different config; --resume continues "
+                              "only the same run")
+        if ckpt_path.exists():
+            state = load_checkpoint(ckpt_path)
+    else:
+        prepare_dir(path, spec, force=force)
+    if state is None:
+        for name in ("metrics.jsonl", "timing.jsonl", "summary.json", "checkpoint.pt"):
+            (path / name).unlink(missing_ok=True)
+        for seg in path.glob("recording*.rrd"):
+            seg.unlink()
+        path.mkdir(parents=True, exist_ok=True)
+        (path / "config.json").write_text(json.dumps(spec.resolved(), indent=2) + "\n")
     torch.set_num_threads(run.threads)
 
     suite = registry.load_suite(spec.suite)(spec.suite_config)
     demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
     algo_cls = registry.load_algorithm(spec.algo)
     algo = algo_cls(AlgorithmContext(suite.spec, spec.seed, run.iterations), spec.algo_config)
+    collect_gen = torch.Generator().manual_seed(spec.seed)
+    eval_gen = torch.Generator().manual_seed(spec.seed + 1)  # sampled evaluation actions
+    loop: dict[str, Any] = {
+        "next": 0, "env_steps": 0, "wall_offset": 0.0, "bar": None, "held": None, "streak": [],
+        "final_eval": {}, "assignment": None, "segments": 1, "recording_id": str(uuid.uuid4()),
+    }
+    if state is not None:
+        algo.load_state_dict(state["algorithm"])
+        loop = dict(state["loop"])
+        collect_gen.set_state(loop.pop("collect_gen"))
+        eval_gen.set_state(loop.pop("eval_gen"))
+        loop["segments"] += 1
+        _truncate_rows(path / "metrics.jsonl", loop["next"])
+        _truncate_rows(path / "timing.jsonl", loop["next"])
+        for seg in sorted(path.glob("recording*.rrd")):
+            repair_rrd(seg)
+    if loop["next"] >= run.iterations and state is not None:
+        summary = json.loads((path / "summary.json").read_text())
+        return summary
 
     env = suite.make_env(run.envs_per_task, spec.seed)
     eval_env = suite.make_env(run.eval_trials, spec.seed + 1_000_003)
     all_starts = suite.reset_options_all_starts() if run.eval_all_starts else None
     all_env = suite.make_env(all_starts[0], 0) if all_starts else None
-    scene = suite.scene()
     vmap = suite.value_map()
     has_values = vmap is not None and algo.value(
         torch.zeros(1, suite.spec.obs_dim), _task_context(algo, 0, 1, None)) is not None
-    recorder = Recorder(path / "recording.rrd", suite.spec, scene, has_values,
-                        run_name=f"{spec.algo} on {spec.suite}, seed {spec.seed}")
-    metrics_file = MetricsWriter(path / "metrics.jsonl")
-    collect_gen = torch.Generator().manual_seed(spec.seed)
-    eval_gen = torch.Generator().manual_seed(spec.seed + 1)  # sampled evaluation actions
+    seg_name = "recording.rrd" if loop["segments"] == 1 else f"recording.{loop['segments']}.rrd"
+    recorder = Recorder(path / seg_name, suite.spec, suite.scene(), has_values,
+                        run_name=f"{spec.name} on {spec.suite}, seed {spec.seed}",
+                        recording_id=loop["recording_id"])
+    metrics_file = MetricsWriter(path / "metrics.jsonl", append=state is not None)
+    timing_file = MetricsWriter(path / "timing.jsonl", append=state is not None)
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
     eval_seed = (spec.seed + 1) * 1_000_003
-    assignment: list[int] | None = None
-
     names = [t.name for t in suite.spec.tasks]
-    env_steps = 0
-    start = time.perf_counter()
-    bar: dict[str, Any] | None = None
-    held: dict[str, Any] | None = None
-    streak: list[dict[str, Any]] = []
-    final_eval: dict[str, float] = {}
+    start = time.perf_counter() - loop["wall_offset"]
     status = "complete"
+    interrupted: Interrupted | None = None
+
+    def checkpoint() -> None:
+        loop["wall_offset"] = time.perf_counter() - start
+        save_checkpoint(ckpt_path, algo, {**loop, "collect_gen": collect_gen.get_state(),
+                                          "eval_gen": eval_gen.get_state()})
+
     try:
-        for it in range(run.iterations):
-            batch = None
-            if algo.uses_rollouts:
-                batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                                terminal=run.terminal, deterministic=False, generator=collect_gen)
-                env_steps += batch.env_steps
-            train = algo.update(demos, batch)
-            _check_finite(train, it)
-            row: dict[str, Any] = {"iteration": it, "env_steps": env_steps,
-                                   "wall_time": time.perf_counter() - start}
-            row |= train
-            for t in suite.spec.tasks:
-                if batch is not None:
-                    mine = batch.task == t.index
-                    row[f"train/{t.name}/success"] = batch.success[mine].float().mean().item()
-            last = it == run.iterations - 1
-            recorder.set_iteration(it)
-            if it % run.eval_every == 0 or last:
-                ev = evaluate(suite, algo, eval_env, all_env, all_starts[1] if all_starts else None,
-                              run, eval_gen, seed=eval_seed + it)
-                row |= ev.metrics
-                final_eval = ev.metrics
-                assignment = ev.assignment
-                recorder.rollouts(ev.task, ev.positions, ev.length, ev.success)
-                point = {"iteration": it, "env_steps": env_steps, "wall_time": row["wall_time"]}
-                if all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
-                    bar = bar or point
-                    streak.append(point)
-                    if held is None and len(streak) >= run.bar_hold:
-                        held = streak[0]
-                else:
-                    streak = []
-                row["wall_time"] = time.perf_counter() - start
-            if has_values and (it % run.value_map_every == 0 or last):
-                assert vmap is not None
-                obs = torch.as_tensor(vmap.obs)
-                maps = {t.name: algo.value(obs, _task_context(algo, t.index, len(obs), assignment)).numpy()
-                        for t in suite.spec.tasks}
-                recorder.value_maps(maps, vmap.mask)
-            recorder.scalars({k: v for k, v in row.items() if k not in ("iteration",)})
-            metrics_file.write(row)
-            if progress is not None:
-                progress(it, row)
-        save_checkpoint(path / "checkpoint.pt", algo, run.iterations)
-    except KeyboardInterrupt:
+        with _StopFlag() as stop:
+            for it in range(loop["next"], run.iterations):
+                row = _iteration(it, spec, suite, algo, demos, env, eval_env, all_env, all_starts,
+                                 vmap if has_values else None, recorder, loop, task, names,
+                                 collect_gen, eval_gen, eval_seed,
+                                 clock=lambda: time.perf_counter() - start)
+                wall = time.perf_counter() - start
+                metrics_file.write(row)
+                timing_file.write({"iteration": it, "wall_time": wall})
+                recorder.scalars({"time/wall": wall})
+                loop["next"] = it + 1
+                if progress is not None:
+                    progress(it, row | {"wall_time": wall})
+                if stop.signum is not None and it + 1 < run.iterations:
+                    checkpoint()
+                    raise Interrupted(stop.signum)
+                if (it + 1) % run.checkpoint_every == 0 or it + 1 == run.iterations:
+                    checkpoint()
+    except (Interrupted, KeyboardInterrupt) as exc:
         status = "interrupted"
-        raise
+        interrupted = exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT)
     except BaseException:
         status = "failed"
         raise
     finally:
         wall = time.perf_counter() - start
+        final_eval = loop["final_eval"]
         summary = {
-            "status": status, "algo": spec.algo, "label": spec.name, "suite": spec.suite, "seed": spec.seed,
-            "iterations": run.iterations, "env_steps": env_steps, "wall_time": wall,
+            "status": status, "algo": spec.algo, "label": spec.name, "suite": spec.suite,
+            "seed": spec.seed, "iterations": run.iterations, "completed_iterations": loop["next"],
+            "env_steps": loop["env_steps"], "wall_time": wall,
             "eval_trials": run.eval_trials, "success_bar": run.success_bar,
             "final": {n: {k.split("/")[-1]: v for k, v in final_eval.items()
                           if k.startswith(f"eval/{n}/")} for n in names},
-            "first_bar": bar, "bar_held": held, "bar_hold": run.bar_hold, "demos": str(demo_file),
-            "run_dir": str(path), "recording": str(path / "recording.rrd"),
+            "first_bar": loop["bar"], "bar_held": loop["held"], "bar_hold": run.bar_hold,
+            "demos": str(demo_file), "run_dir": str(path),
+            "recording": str(path / "recording.rrd"), "recording_segments": loop["segments"],
         }
         (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         metrics_file.close()
+        timing_file.close()
         recorder.close()
         for e in (env, eval_env, all_env):
             if e is not None:
                 e.close()
+    if interrupted is not None:
+        raise interrupted
     return summary
 
 
+def _iteration(it: int, spec: RunSpec, suite: Suite, algo: Algorithm, demos: Trajectories, env,
+               eval_env, all_env, all_starts, vmap, recorder: Recorder, loop: dict[str, Any],
+               task: torch.Tensor, names: list[str], collect_gen: torch.Generator,
+               eval_gen: torch.Generator, eval_seed: int,
+               clock: Callable[[], float]) -> dict[str, Any]:
+    """One iteration: collect, update, (evaluate), record. Returns the metrics row."""
+    run = spec.run
+    batch = None
+    if algo.uses_rollouts:
+        # Starts are drawn from a seed of this iteration's own, so a resumed run draws the same.
+        batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                        terminal=run.terminal, deterministic=False, generator=collect_gen,
+                        seed=(spec.seed + 7) * 7_919 + it)
+        loop["env_steps"] += batch.env_steps
+    train = algo.update(demos, batch)
+    _check_finite(train, it)
+    row: dict[str, Any] = {"iteration": it, "env_steps": loop["env_steps"]} | train
+    if batch is not None:
+        for t in suite.spec.tasks:
+            mine = batch.task == t.index
+            row[f"train/{t.name}/success"] = batch.success[mine].float().mean().item()
+    last = it == run.iterations - 1
+    recorder.set_iteration(it)
+    if it % run.eval_every == 0 or last:
+        ev = evaluate(suite, algo, eval_env, all_env, all_starts[1] if all_starts else None,
+                      run, eval_gen, seed=eval_seed + it)
+        row |= ev.metrics
+        loop["final_eval"] = ev.metrics
+        loop["assignment"] = ev.assignment
+        recorder.rollouts(ev.task, ev.positions, ev.length, ev.success)
+        point = {"iteration": it, "env_steps": loop["env_steps"], "wall_time": clock()}
+        if all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
+            loop["bar"] = loop["bar"] or point
+            loop["streak"] = loop["streak"] + [point]
+            if loop["held"] is None and len(loop["streak"]) >= run.bar_hold:
+                loop["held"] = loop["streak"][0]
+        else:
+            loop["streak"] = []
+    if vmap is not None and (it % run.value_map_every == 0 or last):
+        obs = torch.as_tensor(vmap.obs)
+        maps = {t.name: algo.value(obs, _task_context(algo, t.index, len(obs),
+                                                      loop["assignment"])).numpy()
+                for t in suite.spec.tasks}
+        recorder.value_maps(maps, vmap.mask)
+    recorder.scalars({k: v for k, v in row.items() if k != "iteration"})
+    return row
