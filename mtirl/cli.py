@@ -129,7 +129,7 @@ def run(
     columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
                MofNCompleteColumn(), TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
                TextColumn("eta"), TimeRemainingColumn()]
-    with Progress(*columns, console=console, transient=False) as progress:
+    with Progress(*columns, console=console, transient=True) as progress:
         bar = progress.add_task(f"{algo}/{suite}/{seed}", total=spec.run.iterations, status="")
 
         def on_iteration(it: int, row: dict[str, Any]) -> None:

@@ -125,8 +125,11 @@ def field_names(cls: type, prefix: str = "") -> list[str]:
     return out
 
 
-def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "config") -> C:
-    """Return a copy of `config` with dotted `key=value` overrides applied and bounds checked."""
+def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "config",
+                    prefix: str = "") -> C:
+    """Return a copy of `config` with dotted `key=value` overrides applied and bounds checked.
+
+    `prefix` is how the user wrote the keys' group (``run.``), used in messages."""
     nested: dict[str, dict[str, str]] = {}
     direct: dict[str, Any] = {}
     cls = type(config)
@@ -135,8 +138,8 @@ def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "con
         head, _, rest = key.partition(".")
         if head not in names:
             close = difflib.get_close_matches(key, field_names(cls), n=3)
-            hint = f"; did you mean {', '.join(close)}?" if close else ""
-            raise ConfigError(f"unknown {what} key {key!r}{hint} (see `mtirl describe`)")
+            hint = f"; did you mean {', '.join(prefix + c for c in close)}?" if close else ""
+            raise ConfigError(f"unknown {what} key {prefix + key!r}{hint} (see `mtirl describe`)")
         tp = _field_type(cls, head)
         if rest:
             if not dataclasses.is_dataclass(tp):
@@ -146,11 +149,12 @@ def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "con
             raise ConfigError(f"{what} key {key!r} is a group; set one of its fields, e.g. "
                               f"{key}.{field_names(tp)[0]}=...")
         else:
-            direct[head] = _coerce(text, tp, key)
+            direct[head] = _coerce(text, tp, prefix + key)
     for head, sub in nested.items():
-        direct[head] = apply_overrides(getattr(config, head), sub, what=what)
+        direct[head] = apply_overrides(getattr(config, head), sub, what=what,
+                                       prefix=f"{prefix}{head}.")
     result = dataclasses.replace(config, **direct)
-    validate(result)
+    validate(result, prefix)
     return result
 
 

@@ -9,10 +9,28 @@ import numpy as np
 import torch
 
 from mtirl.api import Policy, Trajectories
+from mtirl.errors import PluginLoadError
 
 TerminalMode = Literal["absorbing", "goal_row", "none"]
 
 _RUNNING, _ROW_DUE, _ABSORBING, _FINISHED = 0, 1, 2, 3
+
+
+def _check_env_output(env, obs, info, where: str, *rest) -> None:
+    """A suite's environment must return arrays of the sizes its spaces promise."""
+    n = env.num_envs
+    want = (n, *env.single_observation_space.shape)
+    name = type(env).__name__
+    if np.shape(obs) != want:
+        raise PluginLoadError(f"environment {name} returned observations of shape "
+                              f"{np.shape(obs)} from {where}(), expected {want}")
+    for key in ("success", "position"):
+        if key not in info:
+            raise PluginLoadError(f"environment {name} gives no info[{key!r}] from {where}()")
+    for label, arr in zip(("reward", "terminated", "truncated"), rest):
+        if np.shape(arr) != (n,):
+            raise PluginLoadError(f"environment {name} returned {label} of shape {np.shape(arr)} "
+                                  f"from {where}(), expected ({n},)")
 
 
 def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *, horizon: int,
@@ -27,6 +45,7 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     """
     obs, info = env.reset(seed=seed, options=options)
     n = env.num_envs
+    _check_env_output(env, obs, info, "reset")
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
     d = int(np.prod(env.single_observation_space.shape))
     discrete = isinstance(env.single_action_space, gym.spaces.Discrete)
@@ -61,6 +80,7 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
             continue
         env_actions = actions.numpy()
         nxt, r, term, trunc, info = env.step(env_actions)
+        _check_env_output(env, nxt, info, "step", r, term, trunc)
         if positions is not None:
             positions.append(np.asarray(info["position"]).copy())
         term = torch.as_tensor(np.asarray(term)) & running

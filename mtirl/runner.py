@@ -26,8 +26,8 @@ import torch
 from mtirl import registry
 from mtirl.api import Algorithm, AlgorithmContext, Suite, Trajectories
 from mtirl.config import apply_overrides, param, to_dict
-from mtirl.demos import get_demos
-from mtirl.errors import ConfigError, MtirlError, RunDirError
+from mtirl.demos import get_demos, load_demos, validate_demos
+from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.record import MetricsWriter, Recorder, repair_rrd
 from mtirl.rollout import collect
 
@@ -40,6 +40,8 @@ class RunConfig:
     envs_per_task: int = param(64, "generator episodes per task per iteration", ge=1)
     demos: int = param(30, "expert demonstrations per task (the paper's text: 30)", ge=1)
     demo_seed: int = param(0, "seed of the demonstration set (fixed across run seeds)", ge=0)
+    demo_file: str = param("", "a demonstration .npz to use instead of the suite's expert "
+                           "(as `mtirl demos` writes; empty = generate and cache)")
     terminal: Literal["absorbing", "goal_row", "none"] = param(
         "absorbing", "terminal handling: absorbing state (default; no reward stops at the goal),"
         " goal_row (the authors' extra goal row), none (the episode just ends)")
@@ -97,8 +99,9 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
             groups["algo"][key] = value
     if iterations is not None:
         groups["run"]["iterations"] = str(iterations)
-    run_cfg = apply_overrides(RunConfig(), groups["run"], what="run")
-    suite_cfg = apply_overrides(suite_cls.Config(), groups["suite"], what=f"suite {suite!r}")
+    run_cfg = apply_overrides(RunConfig(), groups["run"], what="run", prefix="run.")
+    suite_cfg = apply_overrides(suite_cls.Config(), groups["suite"], what=f"suite {suite!r}",
+                                prefix="suite.")
     algo_cfg = apply_overrides(algo_cls.Config(), groups["algo"], what=f"algorithm {algo!r}")
     return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
 
@@ -275,6 +278,18 @@ class _StopFlag:
 ProgressFn = Callable[[int, dict[str, Any]], None]
 
 
+def _check_metrics(metrics: Any, algo: str, iteration: int) -> None:
+    """An algorithm's update must return {"group/name": number}; NaN or infinity stops the run."""
+    if not isinstance(metrics, Mapping):
+        raise PluginLoadError(f"algorithm {algo!r} returned {type(metrics).__name__} from update(), "
+                              "expected a dict of metric name -> number")
+    for key, value in metrics.items():
+        if not isinstance(key, str) or isinstance(value, bool) or not isinstance(value, int | float):
+            raise PluginLoadError(f"algorithm {algo!r} returned a malformed metric {key!r}: "
+                                  f"{value!r} (expected a number)")
+    _check_finite(metrics, iteration)
+
+
 def _check_finite(metrics: Mapping[str, float], iteration: int) -> None:
     for key, value in metrics.items():
         if isinstance(value, float) and not math.isfinite(value):
@@ -308,6 +323,14 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False, resume: bool = Fal
     run = spec.run
     path = run_dir(out, spec)
     ckpt_path = path / "checkpoint.pt"
+    # Everything that can refuse bad input does so before the run folder is touched.
+    suite = registry.load_suite(spec.suite)(spec.suite_config)
+    if run.demo_file:
+        demo_file = Path(run.demo_file)
+        demos, _ = load_demos(demo_file)
+        validate_demos(demos, suite, demo_file)
+    else:
+        demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
     state = None
     if resume and (path / "config.json").exists():
         try:
@@ -330,8 +353,6 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False, resume: bool = Fal
         (path / "config.json").write_text(json.dumps(spec.resolved(), indent=2) + "\n")
     torch.set_num_threads(run.threads)
 
-    suite = registry.load_suite(spec.suite)(spec.suite_config)
-    demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
     algo_cls = registry.load_algorithm(spec.algo)
     algo = algo_cls(AlgorithmContext(suite.spec, spec.seed, run.iterations), spec.algo_config)
     collect_gen = torch.Generator().manual_seed(spec.seed)
@@ -445,7 +466,7 @@ def _iteration(it: int, spec: RunSpec, suite: Suite, algo: Algorithm, demos: Tra
                         seed=(spec.seed + 7) * 7_919 + it)
         loop["env_steps"] += batch.env_steps
     train = algo.update(demos, batch)
-    _check_finite(train, it)
+    _check_metrics(train, spec.algo, it)
     row: dict[str, Any] = {"iteration": it, "env_steps": loop["env_steps"]} | train
     if batch is not None:
         for t in suite.spec.tasks:

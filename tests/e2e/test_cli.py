@@ -34,7 +34,7 @@ def test_bad_set_value_is_refused(tmp_path):
     result = runner.invoke(app, ["run", "--set", "beta=2", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "out of range" in result.output
     result = runner.invoke(app, ["run", "--set", "run.iteratons=3", "--out", str(tmp_path)])
-    assert result.exit_code == 2 and "did you mean iterations" in result.output
+    assert result.exit_code == 2 and "did you mean run.iterations" in result.output
 
 
 def test_demos_command_caches_expert_demonstrations():

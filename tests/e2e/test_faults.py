@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from mtirl_plugins.sgail import SGAIL
+from mtirl_tasks.grid2 import Grid2
 from rerun.chunk import RrdReader
 from typer.testing import CliRunner
 
@@ -18,8 +20,6 @@ from mtirl.cli import app
 from mtirl.demos import demo_path
 from mtirl.record import read_metrics, segments
 from mtirl.runner import Interrupted, execute, load_checkpoint, resolve
-from mtirl_plugins.sgail import SGAIL
-from mtirl_tasks.grid2 import Grid2
 
 SHORT = {"run.envs_per_task": "8", "run.eval_every": "4", "run.checkpoint_every": "3"}
 ITERS = 14
@@ -192,3 +192,51 @@ def test_matrix_resumes_an_unfinished_cell(tmp_path, reference):
     assert result["status"] == "complete"
     assert result["summary"]["recording_segments"] == 2  # continued, not restarted
     assert (tmp_path / RUN / "metrics.jsonl").read_bytes() == reference
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--suite", "gridd"], "unknown suite 'gridd'. Did you mean grid2"),
+    (["--set", "run.demos=0"], "run.demos=0 is out of range"),
+    (["--set", "run.envs_per_task=0"], "run.envs_per_task=0 is out of range"),
+    (["--set", "generator.value_lr=-1"], "generator.value_lr=-1.0 is out of range"),
+    (["--set", "beta=1.5"], "beta=1.5 is out of range"),
+    (["--seed", "-1"], "seed must be >= 0"),
+    (["--set", "run.eval_every=ten"], "run.eval_every='ten' is not an integer"),
+    (["--set", "run.demo_file=/no/such/demos.npz"], "demonstration file /no/such/demos.npz does not exist"),
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["run", "--iterations", "2", "--out", str(out), *args],
+                                terminal_width=300)
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+    assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1
+    assert not any(p.suffix in (".jsonl", ".pt", ".rrd") for p in out.rglob("*"))
+
+
+def test_user_demonstration_file_is_used(tmp_path):
+    runner = CliRunner()
+    made = runner.invoke(app, ["demos", "--set", "run.demos=3"], terminal_width=300)
+    path = made.output.split("demonstrations: ")[1].strip()
+    result = runner.invoke(app, ["run", "--iterations", "2", "--set", "run.envs_per_task=4",
+                                 "--set", f"run.demo_file={path}", "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / RUN / "summary.json").read_text())["demos"] == path
+
+
+def test_malformed_plugin_data_is_named(tmp_path, monkeypatch):
+    from mtirl_tasks.grid2 import GridVectorEnv
+
+    runner = CliRunner()
+    args = ["run", "--iterations", "2", "--set", "run.envs_per_task=4", "--out", str(tmp_path)]
+    monkeypatch.setattr(SGAIL, "update", lambda self, e, g: [1.0])
+    result = runner.invoke(app, args, terminal_width=300)
+    assert result.exit_code == 2
+    assert "algorithm 'sgail' returned list from update()" in result.output
+    monkeypatch.undo()
+    real = GridVectorEnv.step
+    monkeypatch.setattr(GridVectorEnv, "step",
+                        lambda self, a: (real(self, a)[0][:, :1],) + real(self, a)[1:])
+    result = runner.invoke(app, args + ["--force"], terminal_width=300)
+    assert result.exit_code == 2
+    assert "environment GridVectorEnv returned observations of shape" in result.output
