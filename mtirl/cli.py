@@ -256,6 +256,33 @@ def matrix(
 
 
 @app.command()
+def check(
+    name: Annotated[str, typer.Argument(help="a registered algorithm or suite")],
+    suite: Annotated[str, typer.Option(help="suite to check an algorithm on")] = "grid2",
+) -> None:
+    """Run the conformance checks on one plugin and print a readable report."""
+    from mtirl.testing import check_algorithm, check_suite
+
+    try:
+        if name in registry.entries("suite"):
+            results, what = check_suite(name, raise_on_failure=False), f"suite {name}"
+        else:
+            registry.load_algorithm(name)  # unknown names get suggestions
+            results = check_algorithm(name, suite=suite, raise_on_failure=False)
+            what = f"algorithm {name} on {suite}"
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    table = Table("", "check", "detail", title=f"conformance: {what}", title_justify="left")
+    for c in results:
+        table.add_row("[green]pass[/]" if c.ok else "[red]FAIL[/]", c.name, c.detail)
+    console.print(table)
+    failed = sum(not c.ok for c in results)
+    console.print(f"{len(results) - failed} passed, {failed} failed")
+    if failed:
+        raise typer.Exit(1)
+
+
+@app.command()
 def report(folder: Annotated[Path, typer.Argument(help="a matrix folder")]) -> None:
     """Tables (mean, 95% stratified-bootstrap CI, IQM over seeds) and learning curves."""
     from mtirl.report import make_report

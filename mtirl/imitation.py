@@ -105,6 +105,10 @@ class AdversarialImitation(Algorithm):
         """log pi used inside the discriminator (AIRL form); default log pi(a|s,c)."""
         return self.learner.log_prob(steps.obs, steps.context, steps.actions, steps.absorbing)
 
+    def disc_penalty(self, expert: Steps, generated: Steps) -> torch.Tensor | None:
+        """A regulariser added to the discriminator's loss (e.g. a gradient penalty); none here."""
+        return None
+
     def extra_update(self, generated: Steps) -> dict[str, float]:
         """Further per-iteration updates after the discriminator's (InfoGAIL's posterior)."""
         return {}
@@ -117,12 +121,16 @@ class AdversarialImitation(Algorithm):
         return linear_schedule(start, getattr(cfg, "beta_end", None), self.iteration,
                                self.ctx.total_iterations)
 
-    def f(self, steps: Steps) -> torch.Tensor:
+    def disc_input(self, steps: Steps) -> torch.Tensor:
+        """The discriminator network's input: features(s), action encoding[, c]."""
         parts = [state_features(steps.obs, steps.absorbing),
                  encode_actions(self.spec, steps.actions, steps.absorbing)]
         if self.disc_uses_context:
             parts.append(steps.context)
-        return self.disc(torch.cat(parts, -1)).squeeze(-1)
+        return torch.cat(parts, -1)
+
+    def f(self, steps: Steps) -> torch.Tensor:
+        return self.disc(self.disc_input(steps)).squeeze(-1)
 
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
         cfg = self.config
@@ -141,6 +149,9 @@ class AdversarialImitation(Algorithm):
             se, sg = e.take(ie), g.take(ig)
             loss = discriminator_loss(self.logit(self.f(se), se, dlogpi_e[ie]),
                                       self.logit(self.f(sg), sg, dlogpi_g[ig]))
+            penalty = self.disc_penalty(se, sg)
+            if penalty is not None:
+                loss = loss + penalty
             self.disc_opt.zero_grad()
             loss.backward()
             self.disc_opt.step()

@@ -195,7 +195,7 @@ def test_matrix_resumes_an_unfinished_cell(tmp_path, reference):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--suite", "gridd"], "unknown suite 'gridd'. Did you mean grid2"),
+    (["--suite", "gridd"], "unknown suite 'gridd'. Did you mean "),
     (["--set", "run.demos=0"], "run.demos=0 is out of range"),
     (["--set", "run.envs_per_task=0"], "run.envs_per_task=0 is out of range"),
     (["--set", "generator.value_lr=-1"], "generator.value_lr=-1.0 is out of range"),

@@ -1,0 +1,1 @@
+"""An example mtirl plugin package, written against ``mtirl.plugin`` only."""

@@ -1,0 +1,59 @@
+"""The public API for plugin authors: everything a third-party algorithm or suite may import.
+
+    from mtirl.plugin import Algorithm, Suite, SuiteSpec, TaskSpec, Trajectories, param, ...
+
+Names not listed in ``__all__`` here (and modules other than this one and :mod:`mtirl.testing`)
+are private and may change without notice. Check :data:`API_VERSION` to guard against an
+incompatible mtirl:
+
+    from mtirl.plugin import API_VERSION
+    assert API_VERSION.split(".")[0] == "0"
+"""
+
+from mtirl.adversarial import (
+    airl_logit,
+    airl_reward,
+    discriminator_loss,
+    gail_reward,
+    linear_schedule,
+    log_d,
+    log_one_minus_d,
+)
+from mtirl.api import (
+    API_VERSION,
+    Algorithm,
+    AlgorithmContext,
+    Policy,
+    Scene,
+    Suite,
+    SuiteSpec,
+    TaskSpec,
+    Trajectories,
+    ValueMapSpec,
+)
+from mtirl.config import param
+from mtirl.generator import (
+    CategoricalPolicy,
+    ConditionedPolicy,
+    GaussianPolicy,
+    GeneratorConfig,
+    PolicyGradientLearner,
+    make_policy,
+)
+from mtirl.imitation import AdversarialConfig, AdversarialImitation, PerTask, Steps
+from mtirl.nets import encode_actions, mlp, state_features
+
+__all__ = [
+    "API_VERSION",
+    # contracts and batch types
+    "Algorithm", "AlgorithmContext", "Policy", "Scene", "Suite", "SuiteSpec", "TaskSpec",
+    "Trajectories", "ValueMapSpec", "Steps",
+    # configs
+    "param", "AdversarialConfig", "GeneratorConfig",
+    # the shared generator and the adversarial base
+    "AdversarialImitation", "PerTask", "PolicyGradientLearner", "ConditionedPolicy",
+    "CategoricalPolicy", "GaussianPolicy", "make_policy",
+    # network builders and the adversarial maths
+    "mlp", "state_features", "encode_actions", "airl_logit", "airl_reward", "gail_reward",
+    "discriminator_loss", "log_d", "log_one_minus_d", "linear_schedule",
+]

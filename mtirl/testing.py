@@ -1,0 +1,276 @@
+"""Conformance checks for plugin authors, usable from pytest or ``mtirl check NAME``.
+
+    from mtirl.testing import check_algorithm, check_suite
+
+    def test_my_suite():
+        check_suite(MySuite)              # raises ConformanceError naming every failed check
+
+    def test_my_algorithm():
+        check_algorithm(MyAlgorithm)      # on grid2 by default; suite=MySuite to choose
+
+Each function returns the list of :class:`Check` results when every check passes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtirl import registry
+from mtirl.api import Algorithm, AlgorithmContext, Policy, Suite, SuiteSpec, Trajectories
+from mtirl.errors import MtirlError
+from mtirl.rollout import collect
+
+
+class ConformanceError(MtirlError, AssertionError):
+    """One or more conformance checks failed; the message lists each with its reason."""
+
+
+@dataclass(frozen=True)
+class Check:
+    name: str
+    ok: bool
+    detail: str = ""
+
+
+class _Checks:
+    def __init__(self, what: str) -> None:
+        self.what = what
+        self.results: list[Check] = []
+
+    def run(self, name: str, fn: Callable[[], str | None]) -> Any:
+        try:
+            detail = fn() or ""
+            self.results.append(Check(name, True, detail))
+        except Exception as exc:  # a check reports, it never crashes the checker
+            self.results.append(Check(name, False, f"{type(exc).__name__}: {exc}"))
+
+    def finish(self, raise_on_failure: bool) -> list[Check]:
+        failed = [c for c in self.results if not c.ok]
+        if failed and raise_on_failure:
+            lines = "\n".join(f"  - {c.name}: {c.detail}" for c in failed)
+            raise ConformanceError(f"{self.what} fails {len(failed)} of {len(self.results)} "
+                                   f"conformance checks:\n{lines}")
+        return self.results
+
+
+def _require(cond: bool, message: str) -> None:
+    if not cond:
+        raise AssertionError(message)
+
+
+def _resolve(kind: str, obj: Any) -> Any:
+    return registry.load(kind, obj) if isinstance(obj, str) else obj
+
+
+def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int = 0,
+                min_expert_success: float = 0.9, raise_on_failure: bool = True) -> list[Check]:
+    """Spec, spaces, shapes and dtypes, seeding, vector-env behaviour and expert success."""
+    cls = _resolve("suite", suite)
+    checks = _Checks(f"suite {getattr(cls, '__name__', cls)}")
+    state: dict[str, Any] = {}
+
+    def build() -> str:
+        _require(hasattr(cls, "Config") and dataclasses.is_dataclass(cls.Config),
+                 "Suite.Config must be a dataclass")
+        s = cls(cls.Config())
+        _require(isinstance(s.spec, SuiteSpec), f"spec is {type(s.spec).__name__}, not SuiteSpec")
+        state["suite"] = s
+        return f"{s.spec.n_tasks} tasks, horizon {s.spec.horizon}"
+
+    checks.run("builds from its default Config and has a SuiteSpec", build)
+    if "suite" not in state:
+        return checks.finish(raise_on_failure)
+    s: Suite = state["suite"]
+    spec = s.spec
+
+    def env_api() -> str:
+        env = s.make_env(envs_per_task, seed)
+        n = spec.n_tasks * envs_per_task
+        _require(isinstance(env, gym.vector.VectorEnv), "make_env must return a gymnasium VectorEnv")
+        _require(env.num_envs == n, f"num_envs is {env.num_envs}, expected {n}")
+        _require(env.metadata.get("autoreset_mode") == gym.vector.AutoresetMode.DISABLED,
+                 "metadata['autoreset_mode'] must be AutoresetMode.DISABLED")
+        ids = np.asarray(env.task_ids)
+        _require(ids.shape == (n,) and set(ids.tolist()) == set(range(spec.n_tasks)),
+                 f"task_ids must hold every task index, got {sorted(set(ids.tolist()))}")
+        _require(env.single_observation_space == spec.observation_space,
+                 "the env's single_observation_space differs from spec.observation_space")
+        _require(env.single_action_space == spec.action_space,
+                 "the env's single_action_space differs from spec.action_space")
+        obs, info = env.reset(seed=seed)
+        _require(np.shape(obs) == (n, spec.obs_dim), f"reset obs shape {np.shape(obs)}, "
+                 f"expected {(n, spec.obs_dim)}")
+        _require(np.asarray(obs).dtype == np.float32, f"obs dtype {np.asarray(obs).dtype}, expected float32")
+        for key, shape in (("success", (n,)), ("position", (n, 2))):
+            _require(key in info and np.shape(info[key]) == shape,
+                     f"info[{key!r}] must have shape {shape}")
+        actions = np.stack([env.single_action_space.sample() for _ in range(n)])
+        obs2, r, term, trunc, info2 = env.step(actions)
+        _require(np.shape(obs2) == (n, spec.obs_dim), f"step obs shape {np.shape(obs2)}")
+        for label, arr in (("reward", r), ("terminated", term), ("truncated", trunc)):
+            _require(np.shape(arr) == (n,), f"{label} shape {np.shape(arr)}, expected ({n},)")
+        _require(np.asarray(term).dtype == bool and np.asarray(trunc).dtype == bool,
+                 "terminated and truncated must be bool arrays")
+        env.close()
+        return f"{n} envs"
+
+    checks.run("vector env follows the gymnasium API (spaces, shapes, dtypes, info keys)", env_api)
+
+    def seeding() -> str:
+        a, b = s.make_env(envs_per_task, seed), s.make_env(envs_per_task, seed)
+        oa, _ = a.reset(seed=seed + 1)
+        ob, _ = b.reset(seed=seed + 1)
+        _require(np.array_equal(oa, ob), "the same reset seed gave different observations")
+        return ""
+
+    checks.run("reset(seed) is deterministic", seeding)
+
+    def episodes_end() -> str:
+        env = s.make_env(envs_per_task, seed)
+        env.reset(seed=seed)
+        n = env.num_envs
+        done = np.zeros(n, dtype=bool)
+        for _ in range(spec.horizon):
+            _, _, term, trunc, _ = env.step(np.stack([env.single_action_space.sample() for _ in range(n)]))
+            _require(not (np.asarray(term) & done).any() and not (np.asarray(trunc) & done).any(),
+                     "a finished slot reported terminated/truncated again (autoreset must be off)")
+            done |= np.asarray(term) | np.asarray(trunc)
+        _require(done.all(), f"{int((~done).sum())} episodes were still running after the horizon")
+        return ""
+
+    checks.run("every episode ends within the horizon, once", episodes_end)
+
+    def expert() -> str:
+        env = s.make_env(max(envs_per_task, 10), seed)
+        task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+        ctx = torch.nn.functional.one_hot(task, spec.n_tasks).to(torch.float32)
+        batch = collect(env, s.expert(), ctx, horizon=spec.horizon, terminal="absorbing",
+                        deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed)
+        rates = [batch.success[batch.task == t.index].float().mean().item() for t in spec.tasks]
+        worst = min(rates)
+        _require(worst >= min_expert_success, "expert success per task "
+                 + ", ".join(f"{t.name} {r:.0%}" for t, r in zip(spec.tasks, rates))
+                 + f" is below {min_expert_success:.0%}")
+        return ", ".join(f"{t.name} {r:.0%}" for t, r in zip(spec.tasks, rates))
+
+    checks.run("the expert achieves every task", expert)
+
+    def extras() -> str:
+        vm = s.value_map()
+        if vm is not None:
+            _require(vm.obs.shape == (vm.mask.size, spec.obs_dim),
+                     f"value_map obs shape {vm.obs.shape}, expected ({vm.mask.size}, {spec.obs_dim})")
+        scene = s.scene()
+        if scene is not None:
+            _require(np.shape(scene.targets) == (spec.n_tasks, 2),
+                     f"scene.targets shape {np.shape(scene.targets)}, expected ({spec.n_tasks}, 2)")
+        return ""
+
+    checks.run("scene and value map agree with the spec", extras)
+    return checks.finish(raise_on_failure)
+
+
+def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | str = "grid2",
+                    iterations: int = 3, seed: int = 0, raise_on_failure: bool = True) -> list[Check]:
+    """Construction, finite group/name metrics, valid actions, seeding and a state_dict round trip."""
+    from mtirl.demos import make_demos
+
+    cls = _resolve("algorithm", algorithm)
+    suite_obj = _resolve("suite", suite)
+    suite_obj = suite_obj(suite_obj.Config())
+    spec = suite_obj.spec
+    checks = _Checks(f"algorithm {getattr(cls, '__name__', cls)}")
+    demos = make_demos(suite_obj, 3, seed=seed, terminal="absorbing")
+
+    def build(s: int) -> Algorithm:
+        _require(hasattr(cls, "Config") and dataclasses.is_dataclass(cls.Config),
+                 "Algorithm.Config must be a dataclass")
+        _require(cls.Config.__dataclass_params__.frozen, "Config must be frozen")
+        return cls(AlgorithmContext(spec, s, iterations + 2), cls.Config())
+
+    def rollouts(algo: Algorithm, s: int) -> Trajectories | None:
+        if not algo.uses_rollouts:
+            return None
+        env = suite_obj.make_env(2, s)
+        task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+        return collect(env, algo.policy(), algo.context(task), horizon=spec.horizon,
+                       terminal="absorbing", deterministic=False,
+                       generator=torch.Generator().manual_seed(s), seed=s)
+
+    state: dict[str, Any] = {}
+
+    def construct() -> str:
+        state["algo"] = build(seed)
+        return ""
+
+    checks.run("builds from its default frozen Config", construct)
+    if "algo" not in state:
+        return checks.finish(raise_on_failure)
+    algo: Algorithm = state["algo"]
+
+    def updates() -> str:
+        for _ in range(iterations):
+            m = algo.update(demos, rollouts(algo, seed))
+            _require(isinstance(m, dict) and m, "update must return a non-empty dict")
+            for k, v in m.items():
+                _require(isinstance(k, str) and ("/" in k or k == "beta"),
+                         f"metric {k!r} is not named group/name")
+                _require(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v),
+                         f"metric {k} = {v!r} is not a finite number")
+        _require(any(k.endswith("loss") for k in m), "no metric named .../loss is reported")
+        return f"{len(m)} metrics"
+
+    checks.run("update returns finite group/name metrics, a loss among them", updates)
+
+    def acting() -> str:
+        env = suite_obj.make_env(2, seed)
+        obs = torch.as_tensor(np.asarray(env.reset(seed=seed)[0]))
+        task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+        ctx = algo.context(task) if algo.n_codes is None else algo.code_context(task % algo.n_codes)
+        pol = algo.policy()
+        _require(isinstance(pol, Policy), "policy() must have act(obs, context, deterministic=...)")
+        for det in (True, False):
+            a = pol.act(obs, ctx, deterministic=det, generator=torch.Generator().manual_seed(0))
+            _require(all(env.single_action_space.contains(x) for x in
+                         (a.numpy().astype(env.single_action_space.dtype))),
+                     f"actions {a.tolist()[:4]}... are outside the action space")
+        if algo.learns_reward:
+            r = algo.reward(obs, a, ctx, torch.zeros(len(obs), dtype=torch.bool))
+            _require(r.shape == (len(obs),) and torch.isfinite(r).all(),
+                     f"reward must be finite with shape ({len(obs)},), got {tuple(r.shape)}")
+        return ""
+
+    checks.run("policy acts inside the action space; reward is finite", acting)
+
+    def seeding() -> str:
+        a, b = build(seed + 3), build(seed + 3)
+        batch = rollouts(a, seed + 4)
+        _require(a.update(demos, batch) == b.update(demos, batch),
+                 "two instances built with the same seed gave different metrics")
+        return ""
+
+    checks.run("construction with the same seed is deterministic", seeding)
+
+    def round_trip() -> str:
+        batch = rollouts(algo, seed + 1)
+        buf = io.BytesIO()
+        torch.save(algo.state_dict(), buf)
+        buf.seek(0)
+        other = build(seed + 11)
+        other.load_state_dict(torch.load(buf, weights_only=True))
+        _require(algo.update(demos, batch) == other.update(demos, batch),
+                 "after load_state_dict the copy's next update differs from the original's")
+        return ""
+
+    checks.run("state_dict survives torch.save/torch.load(weights_only=True) and continues "
+               "identically", round_trip)
+    return checks.finish(raise_on_failure)
