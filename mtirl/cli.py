@@ -80,16 +80,22 @@ def demos(
     set_: Annotated[list[str] | None, typer.Option("--set", help="run.demos=N, suite.key=value ...")] = None,
 ) -> None:
     """Generate (or find) the cached expert demonstrations a run of this suite will use."""
+    from mtirl.config import apply_overrides
     from mtirl.demos import get_demos
-    from mtirl.runner import resolve
+    from mtirl.runner import RunConfig
 
     try:
-        spec = resolve("sgail" if "sgail" in registry.entries("algorithm") else
-                       next(iter(registry.entries("algorithm"))), suite, 0,
-                       {k: v for k, v in parse_set_options(set_ or []).items()
-                        if k.startswith(("run.", "suite."))})
-        suite_obj = registry.load_suite(suite)(spec.suite_config)
-        trajs, path = get_demos(suite_obj, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+        overrides = parse_set_options(set_ or [])
+        bad = [k for k in overrides if not k.startswith(("run.", "suite."))]
+        if bad:
+            raise MtirlError(f"mtirl demos takes run.* and suite.* keys only, got {', '.join(bad)}")
+        suite_cls = registry.load_suite(suite)
+        run_cfg = apply_overrides(RunConfig(), {k[4:]: v for k, v in overrides.items()
+                                                if k.startswith("run.")}, what="run", prefix="run.")
+        suite_obj = suite_cls(apply_overrides(
+            suite_cls.Config(), {k[6:]: v for k, v in overrides.items() if k.startswith("suite.")},
+            what=f"suite {suite!r}", prefix="suite."))
+        trajs, path = get_demos(suite_obj, run_cfg.demos, run_cfg.demo_seed, run_cfg.terminal)
     except MtirlError as exc:
         raise _fail(exc) from None
     table = Table("task", "episodes", "successes", "mean length")
@@ -235,8 +241,11 @@ def matrix(
         line = (f"[bold]{counts['complete'] + counts['skipped']}/{len(cells)} done[/] "
                 f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
                 f"[red]{counts['failed']} failed[/] · {n_jobs} jobs")
+        shown = [k for k, v in state.items() if v in ("running", "failed")][-12:]
+        if not shown:
+            return Group(line)
         table = Table("cell", "status", box=None)
-        for label in [k for k, v in state.items() if v in ("running", "failed")][-12:]:
+        for label in shown:
             table.add_row(label, f"[{colours[state[label]]}]{state[label]}[/]")
         return Group(line, table)
 
