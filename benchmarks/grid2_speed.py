@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from mtirl_tasks.grid2 import Grid2
 
+from mtirl.matrix import parse_seeds
 from mtirl.runner import execute, resolve
 
 
@@ -41,11 +42,6 @@ def env_steps_per_second(batch: int, repeats: int, steps: int = 25) -> list[floa
             n += steps * env.num_envs
         rates.append(n / (time.perf_counter() - start))
     return rates
-
-
-def parse_seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition("-")
-    return list(range(int(lo), int(hi or lo) + 1))
 
 
 def main() -> None:

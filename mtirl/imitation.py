@@ -272,9 +272,8 @@ class PerTask(Algorithm):
     def _part(batch: Trajectories, task: int) -> Trajectories:
         sel = batch.select(batch.task == task)
         n = sel.n_episodes
-        return Trajectories(**{**{f.name: getattr(sel, f.name) for f in dataclasses.fields(sel)},
-                               "task": torch.zeros(n, dtype=torch.int64),
-                               "context": torch.ones(n, 1)})
+        return dataclasses.replace(sel, task=torch.zeros(n, dtype=torch.int64),
+                                   context=torch.ones(n, 1))
 
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
         merged: dict[str, list[float]] = {}

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mtirl.errors import ConfigError, MtirlError
+from mtirl.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -118,17 +118,18 @@ def cell_dir(out: Path, cell: Cell) -> Path:
 
 
 def is_complete(path: Path, resolved: dict[str, Any]) -> bool:
+    from mtirl.runner import stored_config
+
     try:
         summary = json.loads((path / "summary.json").read_text())
-        config = json.loads((path / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return summary.get("status") == "complete" and config == resolved
+    return summary.get("status") == "complete" and stored_config(path) == resolved
 
 
 def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
     """Run one cell (in a worker process); returns its outcome, never raises."""
-    from mtirl.runner import execute, resolve
+    from mtirl.runner import execute, resolve, stored_config
 
     path = cell_dir(out, cell)
     try:
@@ -136,10 +137,7 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         spec = spec.with_label(cell.variant.name)
         if is_complete(path, spec.resolved()):
             return {"cell": cell.label, "status": "skipped"}
-        try:
-            same = json.loads((path / "config.json").read_text()) == spec.resolved()
-        except (OSError, json.JSONDecodeError):
-            same = False
+        same = stored_config(path) == spec.resolved()
         # an unfinished cell of the same config resumes from its checkpoint
         summary = execute(spec, out, resume=same, force=not same)
         return {"cell": cell.label, "status": "complete", "summary": summary}
@@ -216,5 +214,5 @@ def write_index(out: Path, cells: list[Cell], results: list[dict[str, Any]]) -> 
     index_path.write_text(json.dumps(list(previous.values()), indent=2) + "\n")
 
 
-__all__ = ["Cell", "MtirlError", "Variant", "cells_of", "load_matrix_file", "parse_seeds",
+__all__ = ["Cell", "Variant", "cells_of", "load_matrix_file", "parse_seeds",
            "run_matrix", "write_index"]

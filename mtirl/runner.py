@@ -110,22 +110,21 @@ def run_dir(out: Path, spec: RunSpec) -> Path:
     return out / spec.suite / spec.name / f"seed{spec.seed}"
 
 
+def stored_config(path: Path) -> dict[str, Any] | None:
+    """The resolved config a run folder holds, or None (absent or unreadable)."""
+    try:
+        return json.loads((path / "config.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
 def prepare_dir(path: Path, spec: RunSpec, *, force: bool) -> None:
-    """Refuse to overwrite a run that is there already, unless `force`."""
-    config = path / "config.json"
-    if config.exists() and not force:
-        try:
-            old = json.loads(config.read_text())
-        except (OSError, json.JSONDecodeError):
-            old = None
-        if old != spec.resolved():
+    """Refuse to start over a run that is there already, unless `force`."""
+    if (path / "config.json").exists() and not force:
+        if stored_config(path) != spec.resolved():
             raise RunDirError(f"{path} holds a run with a different config; choose another --out "
                               "or pass --force to replace it")
         raise RunDirError(f"{path} already holds this run; pass --force to run it again")
-    if force and path.exists():
-        for name in ("config.json", "metrics.jsonl", "summary.json", "recording.rrd", "checkpoint.pt"):
-            (path / name).unlink(missing_ok=True)
-    path.mkdir(parents=True, exist_ok=True)
 
 
 @dataclass
@@ -333,11 +332,7 @@ def execute(spec: RunSpec, out: Path, *, force: bool = False, resume: bool = Fal
         demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
     state = None
     if resume and (path / "config.json").exists():
-        try:
-            old = json.loads((path / "config.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            old = None
-        if old != spec.resolved():
+        if stored_config(path) != spec.resolved():
             raise RunDirError(f"{path} holds a run with a different config; --resume continues "
                               "only the same run")
         if ckpt_path.exists():
