@@ -23,8 +23,8 @@ import torch
 
 from mtirl.errors import BatchShapeError
 
-API_VERSION = "0.1"
-"""Bumped whenever a contract below changes incompatibly."""
+API_VERSION = "0.2"
+"""Bumped whenever a contract below changes incompatibly (docs/PLUGINS.md lists the changes)."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +105,53 @@ def _check(name: str, x: torch.Tensor, shape: tuple[int | None, ...], dtype: tor
 
 
 @dataclass(frozen=True)
+class Steps:
+    """A flat batch of transitions (B = number of steps), as :meth:`Trajectories.flat` makes it.
+
+    Fields:
+        obs: float32 [B, d], the state s (zeros where ``absorbing``).
+        actions: int64 [B] or float32 [B, a], the action a (0 in the absorbing state).
+        context: float32 [B, k], the context c of the step's episode.
+        absorbing: bool [B], s is the absorbing state.
+        next_obs: float32 [B, d], the next state s' (zeros when it is absorbing or padding).
+        next_absorbing: bool [B], s' is the absorbing state.
+        done: bool [B], nothing follows this step (s' is not to be valued).
+    """
+
+    obs: torch.Tensor
+    actions: torch.Tensor
+    context: torch.Tensor
+    absorbing: torch.Tensor
+    next_obs: torch.Tensor
+    next_absorbing: torch.Tensor
+    done: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.obs.dim() != 2:
+            raise BatchShapeError(f"obs must be [B, d], got shape {tuple(self.obs.shape)}")
+        b, d = self.obs.shape
+        _check("obs", self.obs, (b, d), torch.float32)
+        _check("next_obs", self.next_obs, (b, d), torch.float32)
+        if self.actions.dtype == torch.int64:
+            _check("actions", self.actions, (b,), torch.int64)
+        else:
+            _check("actions", self.actions, (b, None), torch.float32)
+        _check("context", self.context, (b, None), torch.float32)
+        for name in ("absorbing", "next_absorbing", "done"):
+            _check(name, getattr(self, name), (b,), torch.bool)
+
+    def __len__(self) -> int:
+        return self.obs.shape[0]
+
+    def take(self, idx: torch.Tensor | slice) -> Steps:
+        """The sub-batch of the given indices (or boolean mask)."""
+        return Steps(*(getattr(self, f.name)[idx] for f in dataclasses.fields(self)))
+
+    def with_context(self, context: torch.Tensor) -> Steps:
+        return dataclasses.replace(self, context=context)
+
+
+@dataclass(frozen=True)
 class Trajectories:
     """N episodes collected in lock-step, time-major, padded to T = the suite's horizon.
 
@@ -113,6 +160,28 @@ class Trajectories:
     (default) with the absorbing state (``absorbing`` True, obs zeros, action 0) that the
     learner values like any other state, so no reward stops at the goal; in ``goal_row`` mode with
     one more (goal state, action) row and then nothing; in ``none`` mode with nothing.
+
+    Worked example: horizon T = 5, one episode that reaches the goal g on its third step
+    (s0 -a0-> s1 -a1-> s2 -a2-> g). Rows are steps t = 0..4, then obs[5]; ``A`` is the
+    absorbing state (zeros), ``-`` padding that is not data (valid False, zeros)::
+
+        t                 0    1    2    3    4  | obs[5]
+        absorbing  obs    s0   s1   s2   A    A  | A
+                   valid  T    T    T    T    T
+                   done   .    .    .    .    .      (nothing ends: A continues to T)
+        goal_row   obs    s0   s1   s2   g    -  | -
+                   valid  T    T    T    T    .
+                   done   .    .    .    T    .      (the extra row (g, a3) ends it)
+        none       obs    s0   s1   s2   -    -  | -
+                   valid  T    T    T    .    .
+                   done   .    .    T    .    .
+
+    So the goal state itself is never observed as s' in ``absorbing`` mode (step 2's next state
+    is A) nor in ``none`` mode (step 2's next state is padding, and done stops the bootstrap);
+    only ``goal_row`` records it, as the state of its extra row. ``done`` marks the last step
+    whose successor is not to be valued. An episode the environment *truncates* (a time limit
+    shorter than T) is not done: its ``obs[t+1]`` is the real next state, bootstrapped from, and
+    the rest is padding. An episode still running at T is bootstrapped from ``obs[T]``.
 
     Fields (T = horizon, N = episodes, d = observation size, k = context size):
         obs: float32 [T+1, N, d], the state at each step; ``obs[T]`` bootstraps the last value.
@@ -174,6 +243,20 @@ class Trajectories:
     def env_steps(self) -> int:
         """Environment transitions in the batch (absorbing padding and extra goal rows excluded)."""
         return int(self.length.sum())
+
+    def flat(self, mask: torch.Tensor | None = None, context: torch.Tensor | None = None) -> Steps:
+        """The steps where `mask` [T, N] is True (default: every valid step), flattened in
+        time-major order, each with its transition (s, a, s', done) and the episode's context.
+
+        `context` [N, k] replaces the batch's own contexts (e.g. an algorithm's expert context).
+        """
+        T = self.horizon
+        m = self.valid if mask is None else mask
+        ctx = self.context if context is None else context
+        return Steps(obs=self.obs[:T][m], actions=self.actions[m],
+                     context=ctx.unsqueeze(0).expand(T, -1, -1)[m],
+                     absorbing=self.absorbing[:T][m], next_obs=self.obs[1:][m],
+                     next_absorbing=self.absorbing[1:][m], done=self.done[m])
 
     def select(self, episodes: torch.Tensor) -> Trajectories:
         """The sub-batch of the given episode indices (or boolean mask)."""
@@ -242,10 +325,15 @@ class Suite(abc.ABC):
     """A family of tasks sharing observation and action spaces.
 
     Subclasses set ``Config`` (a frozen dataclass; see :mod:`mtirl.config`) and ``spec``.
+    Capabilities are declared on the class, never probed: ``can_render`` says whether
+    :meth:`render` is implemented.
     """
 
     Config: ClassVar[type]
     spec: SuiteSpec
+    can_render: ClassVar[bool] = False
+    """True when :meth:`render` draws episodes (it may still return None on a machine without
+    OpenGL)."""
     run_defaults: ClassVar[Mapping[str, Any]] = {}
     """Run settings (:class:`mtirl.runner.RunConfig` fields) this suite changes from the common
     defaults, e.g. ``{"success_bar": 0.95}``; ``--set run.<key>=...`` still overrides them."""
@@ -260,8 +348,9 @@ class Suite(abc.ABC):
         Follows gymnasium's vector-env API with ``autoreset_mode`` DISABLED: after an episode ends,
         its slot ignores actions until the next ``reset``. It has an attribute ``task_ids``
         (int64 [num_envs]); ``info["success"]`` (bool [num_envs]) says whether each episode has
-        achieved its task so far, and ``info["position"]`` (float [num_envs, 2]) gives the
-        positions drawn in the scene. Rewards are the suite's true reward.
+        achieved its task so far. Observations are float32. A suite with a :meth:`scene` also
+        gives ``info["position"]`` (float [num_envs, 2]), the positions drawn in the scene; for
+        other suites it is optional. Rewards are the suite's true reward.
         """
 
     @abc.abstractmethod
@@ -277,20 +366,34 @@ class Suite(abc.ABC):
         return None
 
     def reset_options_all_starts(self) -> tuple[int, dict[str, Any]] | None:
-        """(envs_per_task, reset options) that start one episode from every start state, if finite."""
+        """Start one episode from every start state, when there are finitely many.
+
+        Returns ``(envs_per_task, options)``: the runner makes ``make_env(envs_per_task, 0)``
+        and calls ``reset(options=options)``, after which slot i of task k must start from the
+        i-th start state of task k (every start state once). Evaluation then reports
+        ``eval/<task>/success_all_starts``, the fraction of start states solved. None (the
+        default) for continuous or very large start sets; the column is then absent.
+        """
         return None
 
-    def episode_metrics(self, positions: np.ndarray, length: np.ndarray,
+    def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
                         task: np.ndarray) -> dict[str, np.ndarray]:
         """Extra per-episode evaluation numbers (name -> float [N]) from the drawn positions
-        [T+1, N, 2], episode lengths [N] and tasks [N]; reported as ``eval/<task>/<name>``."""
+        [T+1, N, 2] (None when the environment gives no ``info["position"]``), episode lengths
+        [N] and tasks [N]; reported as ``eval/<task>/<name>``."""
         return {}
 
     def render(self, policy: Policy, context: torch.Tensor, task: int,
                seed: int) -> np.ndarray | None:
         """uint8 frames [T+1, H, W, 3] of one greedy episode of `task` under `context` [1, k], or
-        None when the suite cannot render (no renderer, or none available on this machine)."""
+        None when no renderer is available on this machine. Set ``can_render = True`` when
+        overriding it."""
         return None
+
+    def evaluators(self, run: Any) -> list[Any]:
+        """Further :class:`mtirl.evaluation.Evaluator` objects for this suite's runs, appended
+        after the built-in ones; `run` is the :class:`mtirl.evaluation.EvalSetup`."""
+        return []
 
 
 @dataclass(frozen=True)
@@ -303,7 +406,12 @@ class AlgorithmContext:
 
 
 class Algorithm(abc.ABC):
-    """An imitation learner. Subclasses set ``Config``, a frozen dataclass of its settings."""
+    """An imitation learner. Subclasses set ``Config``, a frozen dataclass of its settings.
+
+    Capabilities are class attributes, declared once and read by the runner, the evaluators and
+    the conformance checks (never probed by calling a method): ``uses_rollouts``,
+    ``learns_reward``, ``has_value`` and ``n_codes``.
+    """
 
     Config: ClassVar[type]
     uses_rollouts: ClassVar[bool] = True
@@ -311,14 +419,16 @@ class Algorithm(abc.ABC):
     collected and ``update`` receives ``generated=None``."""
     learns_reward: ClassVar[bool] = True
     """False for methods without a reward model; their :meth:`reward` raises."""
+    has_value: ClassVar[bool] = False
+    """True when :meth:`value` gives V(s, c) (value maps are drawn for it)."""
     n_codes: int | None = None
     """Latent-code methods (InfoGAIL) set the number of codes K. Their :meth:`context` draws codes
     for collection, and evaluation runs every code (:meth:`code_context`) on every task and
     reports success under the best one-to-one assignment of codes to tasks."""
 
-    def __init__(self, ctx: AlgorithmContext, config: Any) -> None:
-        self.ctx = ctx
-        self.spec = ctx.spec
+    def __init__(self, setup: AlgorithmContext, config: Any) -> None:
+        self.setup = setup
+        self.spec = setup.spec
         self.config = config
 
     def code_context(self, code: torch.Tensor) -> torch.Tensor:
@@ -338,13 +448,22 @@ class Algorithm(abc.ABC):
         return torch.nn.functional.one_hot(task, self.spec.n_tasks).to(torch.float32)
 
     @abc.abstractmethod
-    def reward(self, obs: torch.Tensor, actions: torch.Tensor, context: torch.Tensor,
-               absorbing: torch.Tensor) -> torch.Tensor:
-        """The learned reward r(s, a, c) for flat batches (obs [B, d], ..., absorbing [B])."""
+    def reward(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor,
+               done: torch.Tensor, context: torch.Tensor, *, absorbing: torch.Tensor | None = None,
+               next_absorbing: torch.Tensor | None = None) -> torch.Tensor:
+        """The learned reward r(s, a, s', c) [B] of flat transitions: obs and next_obs [B, d],
+        actions [B] or [B, a], done [B] bool, context [B, k]; `absorbing` / `next_absorbing`
+        [B] flag absorbing states (default: none). Each method documents which of its
+        quantities this is; methods that learn none set ``learns_reward = False`` and raise."""
 
-    def value(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor | None:
-        """V(s, c) [B] for value maps, or None if the algorithm has no value function."""
-        return None
+    def value(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """V(s, c) [B] for value maps (methods with ``has_value = True``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no value function")
+
+    def evaluators(self, run: Any) -> list[Any]:
+        """Further :class:`mtirl.evaluation.Evaluator` objects for this algorithm's runs,
+        appended after the built-in and the suite's ones."""
+        return []
 
     @abc.abstractmethod
     def state_dict(self) -> dict[str, Any]:
@@ -352,3 +471,13 @@ class Algorithm(abc.ABC):
 
     @abc.abstractmethod
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def steps_of(obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor, done: torch.Tensor,
+             context: torch.Tensor, absorbing: torch.Tensor | None = None,
+             next_absorbing: torch.Tensor | None = None) -> Steps:
+    """A :class:`Steps` batch from :meth:`Algorithm.reward`'s arguments (absorbing flags default
+    to False)."""
+    none = torch.zeros(obs.shape[0], dtype=torch.bool)
+    return Steps(obs, actions, context, none if absorbing is None else absorbing, next_obs,
+                 none if next_absorbing is None else next_absorbing, done)

@@ -10,7 +10,8 @@ incompatible mtirl:
     assert API_VERSION.split(".")[0] == "0"
 """
 
-from mtirl.adversarial import (
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
+from mtirl.adversarial_math import (
     airl_logit,
     airl_reward,
     discriminator_loss,
@@ -25,14 +26,17 @@ from mtirl.api import (
     AlgorithmContext,
     Policy,
     Scene,
+    Steps,
     Suite,
     SuiteSpec,
     TaskSpec,
     Trajectories,
     ValueMapSpec,
     register_task_envs,
+    steps_of,
 )
 from mtirl.config import param
+from mtirl.evaluation import EvalSetup, Evaluator, task_context
 from mtirl.generator import (
     CategoricalPolicy,
     ConditionedPolicy,
@@ -41,14 +45,17 @@ from mtirl.generator import (
     PolicyGradientLearner,
     make_policy,
 )
-from mtirl.imitation import AdversarialConfig, AdversarialImitation, PerTask, Steps
 from mtirl.nets import encode_actions, mlp, state_features
+from mtirl.sinks import Sink, SinkSetup
+from mtirl.state import LoopState
 
 __all__ = [
     "API_VERSION",
     # contracts and batch types
     "Algorithm", "AlgorithmContext", "Policy", "Scene", "Suite", "SuiteSpec", "TaskSpec",
-    "Trajectories", "ValueMapSpec", "Steps", "register_task_envs",
+    "Trajectories", "ValueMapSpec", "Steps", "steps_of", "register_task_envs",
+    # evaluators and sinks: what runs after each update, where the output goes
+    "Evaluator", "EvalSetup", "LoopState", "task_context", "Sink", "SinkSetup",
     # configs
     "param", "AdversarialConfig", "GeneratorConfig",
     # the shared generator and the adversarial base

@@ -1,4 +1,4 @@
-"""What a run writes: the JSON-lines metrics file and the Rerun recording (with its blueprint).
+"""The Rerun recording (with its blueprint), and readers of what a run wrote.
 
 Rerun layout (timeline ``iteration``):
     train/<group>/<name>        scalars from the algorithm (losses, entropy, beta ...)
@@ -15,28 +15,13 @@ import uuid
 from collections.abc import Mapping, Sequence
 from datetime import timedelta
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
 from mtirl.api import Scene, SuiteSpec
-
-
-class MetricsWriter:
-    """One JSON object per line, flushed as written, so a killed run keeps every finished row."""
-
-    def __init__(self, path: Path, *, append: bool = False) -> None:
-        self.path = path
-        self._fh: IO[str] = path.open("a" if append else "w", encoding="utf-8")
-
-    def write(self, row: Mapping[str, Any]) -> None:
-        self._fh.write(json.dumps(dict(row), allow_nan=True) + "\n")
-        self._fh.flush()
-
-    def close(self) -> None:
-        self._fh.close()
 
 
 def read_metrics(path: Path) -> list[dict[str, Any]]:
@@ -117,6 +102,10 @@ class Recorder:
                 _screen(scene.targets), radii=scene.target_radius,
                 colors=[_rgba(t.color) for t in self.spec.tasks],
                 labels=[t.name for t in self.spec.tasks]), static=True)
+
+    def config(self, config: Mapping[str, Any]) -> None:
+        """The resolved configuration, once, as a static JSON text document."""
+        self.rec.log("config", rr.TextDocument(json.dumps(dict(config), indent=2)), static=True)
 
     def set_iteration(self, iteration: int) -> None:
         self.rec.set_time("iteration", sequence=iteration)

@@ -1,7 +1,8 @@
 """Entry-point discovery: names are listed without importing, loaded on demand, and strict.
 
-Algorithms register in the group ``mtirl.algorithms`` and suites in ``mtirl.suites``, in the
-``pyproject.toml`` of whatever distribution provides them; the built-ins do exactly the same.
+Algorithms register in the group ``mtirl.algorithms``, suites in ``mtirl.suites`` and output
+sinks in ``mtirl.sinks``, in the ``pyproject.toml`` of whatever distribution provides them; the
+built-ins do exactly the same.
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ from typing import Any
 
 from mtirl.api import Algorithm, Suite
 from mtirl.errors import DuplicateNameError, PluginLoadError, UnknownNameError
+from mtirl.sinks import Sink
 
-GROUPS = {"algorithm": "mtirl.algorithms", "suite": "mtirl.suites"}
-_BASES: dict[str, type] = {"algorithm": Algorithm, "suite": Suite}
+GROUPS = {"algorithm": "mtirl.algorithms", "suite": "mtirl.suites", "sink": "mtirl.sinks"}
+_BASES: dict[str, type] = {"algorithm": Algorithm, "suite": Suite, "sink": Sink}
+_NEEDS_CONFIG = ("algorithm", "suite")
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,7 @@ def _dist_name(ep: md.EntryPoint) -> str:
 
 
 def entries(kind: str) -> dict[str, Entry]:
-    """All names of one kind (``algorithm`` or ``suite``); two distributions claiming one name
+    """All names of one kind (``algorithm``, ``suite`` or ``sink``); two distributions claiming one name
     (with different targets) is a :class:`DuplicateNameError`."""
     found: dict[str, Entry] = {}
     for ep in _entry_points(GROUPS[kind]):
@@ -77,7 +80,7 @@ def load(kind: str, name: str) -> Any:
     if not (isinstance(obj, type) and issubclass(obj, base)):
         raise PluginLoadError(f"{kind} {name!r} ({entry.value}) is not a subclass of "
                               f"mtirl.api.{base.__name__}")
-    if not hasattr(obj, "Config"):
+    if kind in _NEEDS_CONFIG and not hasattr(obj, "Config"):
         raise PluginLoadError(f"{kind} {name!r} ({entry.value}) defines no Config dataclass")
     return obj
 
@@ -97,6 +100,10 @@ def load_algorithm(name: str) -> type[Algorithm]:
 
 def load_suite(name: str) -> type[Suite]:
     return load("suite", name)
+
+
+def load_sink(name: str) -> type[Sink]:
+    return load("sink", name)
 
 
 @dataclass(frozen=True)

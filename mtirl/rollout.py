@@ -17,16 +17,19 @@ _RUNNING, _ROW_DUE, _ABSORBING, _FINISHED = 0, 1, 2, 3
 
 
 def _check_env_output(env, obs, info, where: str, *rest) -> None:
-    """A suite's environment must return arrays of the sizes its spaces promise."""
+    """A suite's environment must return arrays of the sizes and types its spaces promise."""
     n = env.num_envs
     want = (n, *env.single_observation_space.shape)
     name = type(env).__name__
     if np.shape(obs) != want:
         raise PluginLoadError(f"environment {name} returned observations of shape "
                               f"{np.shape(obs)} from {where}(), expected {want}")
-    for key in ("success", "position"):
-        if key not in info:
-            raise PluginLoadError(f"environment {name} gives no info[{key!r}] from {where}()")
+    dtype = getattr(obs, "dtype", None)
+    if dtype != np.float32:
+        raise PluginLoadError(f"environment {name} returned {dtype} observations from {where}(); "
+                              "mtirl needs float32 (cast them in the suite)")
+    if "success" not in info:
+        raise PluginLoadError(f"environment {name} gives no info['success'] from {where}()")
     for label, arr in zip(("reward", "terminated", "truncated"), rest):
         if np.shape(arr) != (n,):
             raise PluginLoadError(f"environment {name} returned {label} of shape {np.shape(arr)} "
@@ -40,8 +43,8 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     """Run one episode in every slot of `env` (reset first) and return them padded to `horizon`.
 
     See :class:`mtirl.api.Trajectories` for how terminal states are padded under each `terminal`
-    mode. If `positions` is a list, the per-step ``info["position"]`` arrays are appended to it
-    (for drawing rollouts).
+    mode. If `positions` is a list and the environment gives ``info["position"]``, the
+    per-step position arrays are appended to it (for drawing rollouts).
     """
     obs, info = env.reset(seed=seed, options=options)
     n = env.num_envs
@@ -60,6 +63,8 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     length = torch.zeros(n, dtype=torch.int64)
     state = torch.full((n,), _RUNNING)
     cur = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    if positions is not None and "position" not in info:
+        positions = None
     if positions is not None:
         positions.append(np.asarray(info["position"]).copy())
 

@@ -1,13 +1,15 @@
-"""One run: demonstrations -> iterations (collect, update, evaluate, record) -> summary.
+"""One run: set-up, then a short loop (collect, update, evaluators, sinks) -> summary.
 
 A run's folder is ``<out>/<suite>/<algo>/seed<k>/`` and holds ``config.json`` (everything
 resolved), ``metrics.jsonl`` (one row per iteration), ``summary.json`` and ``recording.rrd``.
+:func:`execute` refuses bad input before touching the folder, takes the folder's lock (one
+writer at a time), prepares or resumes the folder, and hands over to :class:`Training`, whose
+:meth:`Training.learn` is the loop itself.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import json
 import math
 import os
@@ -24,12 +26,20 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import Algorithm, AlgorithmContext, Suite, Trajectories
+from mtirl.api import Algorithm, AlgorithmContext, Suite, SuiteSpec, Trajectories
 from mtirl.config import apply_overrides, param, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
-from mtirl.record import MetricsWriter, Recorder, repair_rrd
+from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
+from mtirl.lock import RunLock
+from mtirl.record import repair_rrd
 from mtirl.rollout import collect
+from mtirl.sinks import FanOut, JsonLinesSink, Sink, SinkSetup
+from mtirl.state import LoopState
+
+MAX_SEED = 2**32 - 1
+"""Run seeds are bounded so that every seed derived from them (x 1,000,003 at most) stays within
+what ``torch.manual_seed`` and numpy accept."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,8 @@ class RunConfig:
     bar_hold: int = param(3, "consecutive evaluations at the bar that count as holding it", ge=1)
     checkpoint_every: int = param(10, "write checkpoint.pt every N iterations (and at the end)", ge=1)
     threads: int = param(1, "torch intra-op threads (1 is fastest for these small networks)", ge=1)
+    sinks: tuple[str, ...] = param(("rerun",), "output sinks besides metrics.jsonl, by name in the "
+                                   "entry-point group mtirl.sinks (rerun = recording.rrd)")
 
 
 @dataclass(frozen=True)
@@ -84,14 +96,8 @@ class RunSpec:
                 "suite_config": to_dict(self.suite_config)}
 
 
-def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
-            iterations: int | None = None) -> RunSpec:
-    """Load the plugins and apply ``--set`` overrides: ``run.*`` and ``suite.*`` go to the run and
-    suite configs, everything else to the algorithm's."""
-    if seed < 0:
-        raise ConfigError(f"seed must be >= 0, got {seed}")
-    algo_cls = registry.load_algorithm(algo)
-    suite_cls = registry.load_suite(suite)
+def _split_overrides(overrides: Mapping[str, str]) -> dict[str, dict[str, str]]:
+    """``run.*`` and ``suite.*`` keys to their groups (prefix removed), the rest to the algorithm."""
     groups: dict[str, dict[str, str]] = {"run": {}, "suite": {}, "algo": {}}
     for key, value in overrides.items():
         head, _, rest = key.partition(".")
@@ -99,21 +105,52 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
             groups[head][rest] = value
         else:
             groups["algo"][key] = value
-    if iterations is not None:
-        groups["run"]["iterations"] = str(iterations)
+    return groups
+
+
+def resolve_suite(suite: str, run_overrides: Mapping[str, str],
+                  suite_overrides: Mapping[str, str]) -> tuple[type[Suite], RunConfig, Any]:
+    """The suite class, the run config (the suite's ``run_defaults``, then the overrides) and the
+    suite config: the part of :func:`resolve` that needs no algorithm (``mtirl demos``)."""
+    suite_cls = registry.load_suite(suite)
     try:
         run_base = dataclasses.replace(RunConfig(), **dict(suite_cls.run_defaults))
     except TypeError as exc:
         raise PluginLoadError(f"suite {suite!r} has bad run_defaults: {exc}") from None
-    run_cfg = apply_overrides(run_base, groups["run"], what="run", prefix="run.")
-    suite_cfg = apply_overrides(suite_cls.Config(), groups["suite"], what=f"suite {suite!r}",
-                                prefix="suite.")
-    algo_cfg = apply_overrides(algo_cls.Config(), groups["algo"], what=f"algorithm {algo!r}")
+    run_cfg = apply_overrides(run_base, run_overrides, what="run", prefix="run.")
+    for name in run_cfg.sinks:
+        registry.load_sink(name)  # unknown or broken sinks are refused now, not mid-run
+    suite_cfg = _build_config(suite_cls.Config, suite_overrides, what=f"suite {suite!r}",
+                              prefix="suite.")
+    return suite_cls, run_cfg, suite_cfg
+
+
+def _build_config(cls: type, overrides: Mapping[str, str], *, what: str, prefix: str = "") -> Any:
+    from mtirl import config as config_module
+
+    build = getattr(config_module, "build_config", None)
+    if build is not None:
+        return build(cls, overrides, what=what, prefix=prefix)
+    return apply_overrides(cls(), overrides, what=what, prefix=prefix)
+
+
+def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
+            iterations: int | None = None) -> RunSpec:
+    """Load the plugins and apply ``--set`` overrides: ``run.*`` and ``suite.*`` go to the run and
+    suite configs, everything else to the algorithm's."""
+    if not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"seed must be in 0..{MAX_SEED}, got {seed}")
+    algo_cls = registry.load_algorithm(algo)
+    groups = _split_overrides(overrides)
+    if iterations is not None:
+        groups["run"]["iterations"] = str(iterations)
+    _, run_cfg, suite_cfg = resolve_suite(suite, groups["run"], groups["suite"])
+    algo_cfg = _build_config(algo_cls.Config, groups["algo"], what=f"algorithm {algo!r}")
     return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
 
 
-def run_dir(out: Path, spec: RunSpec) -> Path:
-    return out / spec.suite / spec.name / f"seed{spec.seed}"
+def run_dir(out: Path, run_spec: RunSpec) -> Path:
+    return out / run_spec.suite / run_spec.name / f"seed{run_spec.seed}"
 
 
 def stored_config(path: Path) -> dict[str, Any] | None:
@@ -124,113 +161,69 @@ def stored_config(path: Path) -> dict[str, Any] | None:
         return None
 
 
-def prepare_dir(path: Path, spec: RunSpec, *, force: bool) -> None:
+def prepare_dir(path: Path, run_spec: RunSpec, *, force: bool) -> None:
     """Refuse to start over a run that is there already, unless `force`."""
     if (path / "config.json").exists() and not force:
-        if stored_config(path) != spec.resolved():
+        if stored_config(path) != run_spec.resolved():
             raise RunDirError(f"{path} holds a run with a different config; choose another --out "
                               "or pass --force to replace it")
         raise RunDirError(f"{path} already holds this run; pass --force to run it again")
 
 
-@dataclass
-class Evaluation:
-    metrics: dict[str, float]
-    task: np.ndarray
-    """int [N] task of each greedy evaluation episode (for drawing)."""
-    positions: np.ndarray
-    """float [T+1, N, 2] positions along each greedy episode."""
-    length: np.ndarray
-    success: np.ndarray
-    assignment: list[int] | None = None
-    """For latent-code methods: the code assigned to each task."""
+# -- memory -----------------------------------------------------------------------------------
+
+_FLOATS_PER_STEP_OVERHEAD = 1_600
+"""Network activations and gradients per batch row of the default 128-wide discriminator, policy
+and value networks, in float32 numbers (a generous round figure)."""
 
 
-def _evaluate_contexts(suite: Suite, policy, context_fn, env, all_env, all_options,
-                       run: RunConfig, generator: torch.Generator, seed: int):
-    """Greedy and sampled episodes under the contexts context_fn(task) gives."""
-    spec = suite.spec
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    metrics: dict[str, float] = {}
-    steps: list[np.ndarray] = []
-    for deterministic, suffix in ((True, ""), (False, "_sampled")):
-        batch = collect(env, policy, context_fn(task), horizon=spec.horizon, terminal=run.terminal,
-                        deterministic=deterministic, generator=generator, seed=seed,
-                        positions=steps if deterministic else None)
-        for t in spec.tasks:
-            mask = batch.task == t.index
-            metrics[f"eval/{t.name}/success{suffix}"] = batch.success[mask].float().mean().item()
-            metrics[f"eval/{t.name}/return{suffix}"] = batch.reward[:, mask].sum(0).mean().item()
-        if deterministic:
-            greedy, positions = batch, np.stack(steps)
-            extra = suite.episode_metrics(positions, batch.length.numpy(), batch.task.numpy())
-            for name, values in extra.items():
-                for t in spec.tasks:
-                    mask = batch.task.numpy() == t.index
-                    metrics[f"eval/{t.name}/{name}"] = float(np.mean(values[mask]))
-    if all_env is not None:
-        task_all = torch.as_tensor(np.asarray(all_env.task_ids), dtype=torch.int64)
-        batch = collect(all_env, policy, context_fn(task_all), horizon=spec.horizon,
-                        terminal=run.terminal, deterministic=True, generator=generator,
-                        options=all_options)
-        for t in spec.tasks:
-            mask = batch.task == t.index
-            metrics[f"eval/{t.name}/success_all_starts"] = batch.success[mask].float().mean().item()
-    return metrics, greedy, positions
+def estimate_memory(spec: SuiteSpec, run: RunConfig) -> int:
+    """Bytes the largest batch of one iteration needs: the padded trajectories, their flat
+    copies (s and s' and features) and the networks' activations over them, for the training
+    rollouts and the evaluation episodes together. A lower bound: the environments' own state
+    is not counted."""
+    per_step = 4 * (4 * spec.obs_dim + 2 * spec.action_dim + _FLOATS_PER_STEP_OVERHEAD)
+    episodes = (run.envs_per_task + 2 * run.eval_trials + max(run.demos, 0)) * spec.n_tasks
+    return per_step * (spec.horizon + 1) * episodes
 
 
-def evaluate(suite: Suite, algo: Algorithm, env, all_env, all_options, run: RunConfig,
-             generator: torch.Generator, seed: int) -> Evaluation:
-    """Evaluate from random starts (and every start, when finite), greedy and sampled.
-
-    For latent-code methods every code runs on every task, from the same starts, and each task
-    is reported under the code of the best one-to-one assignment (by success from every start
-    when available, else from the random starts).
-    """
-    names = [t.name for t in suite.spec.tasks]
-    if algo.n_codes is None:
-        m, greedy, pos = _evaluate_contexts(suite, algo.policy(), algo.context, env, all_env,
-                                            all_options, run, generator, seed)
-        return Evaluation(m, greedy.task.numpy(), pos, greedy.length.numpy(), greedy.success.numpy())
-    per_code = [
-        _evaluate_contexts(suite, algo.policy(),
-                           lambda task, k=k: algo.code_context(torch.full_like(task, k)),
-                           env, all_env, all_options, run, generator, seed)
-        for k in range(algo.n_codes)]
-    key = "success_all_starts" if all_env is not None else "success"
-    best = max(itertools.permutations(range(algo.n_codes), len(names)),
-               key=lambda p: sum(per_code[k][0][f"eval/{n}/{key}"] for n, k in zip(names, p)))
-    metrics: dict[str, float] = {}
-    task = per_code[0][1].task.numpy()
-    positions = per_code[0][2].copy()
-    length = per_code[0][1].length.numpy().copy()
-    success = per_code[0][1].success.numpy().copy()
-    for t, n, k in zip(suite.spec.tasks, names, best):
-        m, greedy, pos = per_code[k]
-        metrics |= {key_: v for key_, v in m.items() if key_.startswith(f"eval/{n}/")}
-        metrics[f"eval/{n}/code"] = float(k)
-        slots = task == t.index
-        positions[:, slots] = pos[:, slots]
-        length[slots] = greedy.length.numpy()[slots]
-        success[slots] = greedy.success.numpy()[slots]
-    return Evaluation(metrics, task, positions, length, success, list(best))
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux ``MemAvailable``), or None."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
-def _task_context(algo: Algorithm, task: int, n: int, assignment: list[int] | None) -> torch.Tensor:
-    """The context standing for `task`: its one-hot, or for latent codes its assigned code."""
-    if algo.n_codes is None:
-        return algo.context(torch.full((n,), task))
-    code = assignment[task] if assignment is not None else task % algo.n_codes
-    return algo.code_context(torch.full((n,), code))
+def check_memory(spec: SuiteSpec, run: RunConfig) -> None:
+    """Refuse, with one line, a run whose batches cannot fit in this machine's memory."""
+    need, have = estimate_memory(spec, run), available_memory()
+    if have is not None and need > have:
+        raise ConfigError(
+            f"this run needs about {need / 2**30:.1f} GiB for one iteration's batches "
+            f"(run.envs_per_task={run.envs_per_task}, run.eval_trials={run.eval_trials}, "
+            f"{spec.n_tasks} tasks x {spec.horizon + 1} steps); {have / 2**30:.1f} GiB is "
+            "available: lower run.envs_per_task or run.eval_trials")
 
 
-CHECKPOINT_FORMAT = 1
+# -- checkpoints ------------------------------------------------------------------------------
+
+CHECKPOINT_FORMAT = 2
 
 
-def save_checkpoint(path: Path, algo: Algorithm, loop: dict[str, Any]) -> None:
+def save_checkpoint(path: Path, algo: Algorithm, state: LoopState,
+                    generators: Mapping[str, torch.Generator]) -> None:
     """Write the algorithm's state and the loop's atomically (temporary file, then rename)."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, "loop": loop, "algorithm": algo.state_dict()}, tmp)
+    torch.save({"format": CHECKPOINT_FORMAT, "loop": state.to_dict(),
+                "generators": {k: g.get_state() for k, g in generators.items()},
+                "algorithm": algo.state_dict()}, tmp)
     os.replace(tmp, path)
 
 
@@ -242,9 +235,13 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise MtirlError(f"checkpoint {path} is unreadable ({type(exc).__name__}: "
                          f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise MtirlError(f"checkpoint {path} is not an mtirl checkpoint of format {CHECKPOINT_FORMAT}")
+        raise MtirlError(f"checkpoint {path} is not an mtirl checkpoint of format "
+                         f"{CHECKPOINT_FORMAT} (an older mtirl wrote it?); start the run again "
+                         "with --force")
     return state
 
+
+# -- signals and checks -----------------------------------------------------------------------
 
 class Interrupted(Exception):
     """SIGINT or SIGTERM stopped the run at an iteration boundary."""
@@ -294,11 +291,6 @@ def _check_metrics(metrics: Any, algo: str, iteration: int) -> None:
         if not isinstance(key, str) or isinstance(value, bool) or not isinstance(value, int | float):
             raise PluginLoadError(f"algorithm {algo!r} returned a malformed metric {key!r}: "
                                   f"{value!r} (expected a number)")
-    _check_finite(metrics, iteration)
-
-
-def _check_finite(metrics: Mapping[str, float], iteration: int) -> None:
-    for key, value in metrics.items():
         if isinstance(value, float) and not math.isfinite(value):
             raise FloatingPointError(f"{key} became {value} at iteration {iteration}")
 
@@ -318,206 +310,206 @@ def _truncate_rows(path: Path, next_iteration: int) -> None:
     path.write_text("".join(k + "\n" for k in keep), encoding="utf-8")
 
 
-def execute(spec: RunSpec, out: Path, *, force: bool = False, resume: bool = False,
+# -- one run ----------------------------------------------------------------------------------
+
+def _demonstrations(run: RunConfig, suite: Suite) -> tuple[Trajectories, Path]:
+    if run.demo_file:
+        demo_file = Path(run.demo_file)
+        demos, _ = load_demos(demo_file)
+        validate_demos(demos, suite, demo_file)
+        return demos, demo_file
+    return get_demos(suite, run.demos, run.demo_seed, run.terminal)
+
+
+def _open_folder(path: Path, run_spec: RunSpec, *, force: bool, resume: bool) -> dict[str, Any] | None:
+    """Make the folder ready to write (the lock is held): the checkpoint to resume from, or
+    None for a fresh run (the folder then holds only its config.json)."""
+    if resume and (path / "config.json").exists():
+        if stored_config(path) != run_spec.resolved():
+            raise RunDirError(f"{path} holds a run with a different config; --resume continues "
+                              "only the same run")
+        if (path / "checkpoint.pt").exists():
+            return load_checkpoint(path / "checkpoint.pt")
+    else:
+        prepare_dir(path, run_spec, force=force)
+    for name in ("metrics.jsonl", "timing.jsonl", "summary.json", "checkpoint.pt"):
+        (path / name).unlink(missing_ok=True)
+    for seg in path.glob("recording*.rrd"):
+        seg.unlink()
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "config.json").write_text(json.dumps(run_spec.resolved(), indent=2) + "\n")
+    return None
+
+
+def execute(run_spec: RunSpec, out: Path, *, force: bool = False, resume: bool = False,
             progress: ProgressFn | None = None) -> dict[str, Any]:
-    """Run `spec` to completion, writing its folder under `out`; returns the summary.
+    """Run `run_spec` to completion, writing its folder under `out`; returns the summary.
 
     With `resume`, a run folder holding the same config continues from its last checkpoint and
     ends with the same metrics, row for row, as the run left alone would have. SIGINT and
     SIGTERM stop the run at the end of the current iteration with a checkpoint written, the
     recording closed and the summary marked interrupted; :class:`Interrupted` is then raised.
+    A folder another process is writing is refused (:class:`mtirl.lock.RunLockedError`).
     """
-    run = spec.run
-    path = run_dir(out, spec)
-    ckpt_path = path / "checkpoint.pt"
+    path = run_dir(out, run_spec)
     # Everything that can refuse bad input does so before the run folder is touched.
-    suite = registry.load_suite(spec.suite)(spec.suite_config)
-    if run.demo_file:
-        demo_file = Path(run.demo_file)
-        demos, _ = load_demos(demo_file)
-        validate_demos(demos, suite, demo_file)
-    else:
-        demos, demo_file = get_demos(suite, run.demos, run.demo_seed, run.terminal)
-    state = None
-    if resume and (path / "config.json").exists():
-        if stored_config(path) != spec.resolved():
-            raise RunDirError(f"{path} holds a run with a different config; --resume continues "
-                              "only the same run")
-        if ckpt_path.exists():
-            state = load_checkpoint(ckpt_path)
-    else:
-        prepare_dir(path, spec, force=force)
-    if state is None:
-        for name in ("metrics.jsonl", "timing.jsonl", "summary.json", "checkpoint.pt"):
-            (path / name).unlink(missing_ok=True)
-        for seg in path.glob("recording*.rrd"):
-            seg.unlink()
-        path.mkdir(parents=True, exist_ok=True)
-        (path / "config.json").write_text(json.dumps(spec.resolved(), indent=2) + "\n")
-    torch.set_num_threads(run.threads)
+    suite = registry.load_suite(run_spec.suite)(run_spec.suite_config)
+    check_memory(suite.spec, run_spec.run)
+    demos, demo_file = _demonstrations(run_spec.run, suite)
+    with RunLock(path):
+        checkpoint = _open_folder(path, run_spec, force=force, resume=resume)
+        if checkpoint is not None and checkpoint["loop"]["iteration"] >= run_spec.run.iterations:
+            return json.loads((path / "summary.json").read_text())
+        training = Training(run_spec, suite, demos, demo_file, path, checkpoint)
+        return training.run(progress)
 
-    algo_cls = registry.load_algorithm(spec.algo)
-    algo = algo_cls(AlgorithmContext(suite.spec, spec.seed, run.iterations), spec.algo_config)
-    collect_gen = torch.Generator().manual_seed(spec.seed)
-    eval_gen = torch.Generator().manual_seed(spec.seed + 1)  # sampled evaluation actions
-    loop: dict[str, Any] = {
-        "next": 0, "env_steps": 0, "wall_offset": 0.0, "bar": None, "held": None, "streak": [],
-        "final_eval": {}, "assignment": None, "segments": 1, "recording_id": str(uuid.uuid4()),
-        "phase_seconds": {},
-    }
-    if state is not None:
-        algo.load_state_dict(state["algorithm"])
-        loop = dict(state["loop"])
-        collect_gen.set_state(loop.pop("collect_gen"))
-        eval_gen.set_state(loop.pop("eval_gen"))
-        loop["segments"] += 1
-        _truncate_rows(path / "metrics.jsonl", loop["next"])
-        _truncate_rows(path / "timing.jsonl", loop["next"])
-        for seg in sorted(path.glob("recording*.rrd")):
-            repair_rrd(seg)
-    if loop["next"] >= run.iterations and state is not None:
-        summary = json.loads((path / "summary.json").read_text())
-        return summary
 
-    env = suite.make_env(run.envs_per_task, spec.seed)
-    eval_env = suite.make_env(run.eval_trials, spec.seed + 1_000_003)
-    all_starts = suite.reset_options_all_starts() if run.eval_all_starts else None
-    all_env = suite.make_env(all_starts[0], 0) if all_starts else None
-    vmap = suite.value_map()
-    has_values = vmap is not None and algo.value(
-        torch.zeros(1, suite.spec.obs_dim), _task_context(algo, 0, 1, None)) is not None
-    seg_name = "recording.rrd" if loop["segments"] == 1 else f"recording.{loop['segments']}.rrd"
-    can_render = type(suite).render is not Suite.render
-    recorder = Recorder(path / seg_name, suite.spec, suite.scene(), has_values,
-                        run_name=f"{spec.name} on {spec.suite}, seed {spec.seed}",
-                        recording_id=loop["recording_id"], has_frames=can_render)
-    metrics_file = MetricsWriter(path / "metrics.jsonl", append=state is not None)
-    timing_file = MetricsWriter(path / "timing.jsonl", append=state is not None)
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    eval_seed = (spec.seed + 1) * 1_000_003
-    names = [t.name for t in suite.spec.tasks]
-    start = time.perf_counter() - loop["wall_offset"]
-    loop.setdefault("phase_seconds", {})
-    phases: dict[str, float] = {}
-    status = "complete"
-    interrupted: Interrupted | None = None
+class Training:
+    """One run's objects - algorithm, environments, evaluators, sinks - and its loop."""
 
-    def checkpoint() -> None:
-        loop["wall_offset"] = time.perf_counter() - start
-        save_checkpoint(ckpt_path, algo, {**loop, "collect_gen": collect_gen.get_state(),
-                                          "eval_gen": eval_gen.get_state()})
+    def __init__(self, run_spec: RunSpec, suite: Suite, demos: Trajectories, demo_file: Path,
+                 path: Path, checkpoint: dict[str, Any] | None) -> None:
+        self.run_spec, self.run_cfg, self.suite = run_spec, run_spec.run, suite
+        self.demos, self.demo_file, self.path = demos, demo_file, path
+        run, seed = self.run_cfg, run_spec.seed
+        torch.set_num_threads(run.threads)
+        algo_cls = registry.load_algorithm(run_spec.algo)
+        self.algo: Algorithm = algo_cls(AlgorithmContext(suite.spec, seed, run.iterations),
+                                        run_spec.algo_config)
+        self.collect_gen = torch.Generator().manual_seed(seed)
+        self.eval_gen = torch.Generator().manual_seed(seed + 1)  # sampled evaluation actions
+        self.state = LoopState(recording_id=str(uuid.uuid4()))
+        if checkpoint is not None:
+            self.algo.load_state_dict(checkpoint["algorithm"])
+            self.state = LoopState.from_dict(checkpoint["loop"])
+            self.collect_gen.set_state(checkpoint["generators"]["collect"])
+            self.eval_gen.set_state(checkpoint["generators"]["eval"])
+            self.state.segments += 1
+            for name in ("metrics.jsonl", "timing.jsonl"):
+                _truncate_rows(path / name, self.state.iteration)
+            for seg in sorted(path.glob("recording*.rrd")):
+                repair_rrd(seg)
+        self.env = suite.make_env(run.envs_per_task, seed)
+        self.task = torch.as_tensor(np.asarray(self.env.task_ids), dtype=torch.int64)
+        self.evaluators = evaluators(EvalSetup(suite, run, seed, self.eval_gen, self.clock),
+                                     self.algo)
+        self.sink = self._sinks(resumed=checkpoint is not None)
+        self._start = time.perf_counter() - self.state.wall_offset
 
-    try:
+    def clock(self) -> float:
+        """Training seconds so far, earlier segments of a resumed run included."""
+        return time.perf_counter() - self._start
+
+    def _sinks(self, *, resumed: bool) -> Sink:
+        run_spec, suite = self.run_spec, self.suite
+        setup = SinkSetup(
+            run_dir=self.path, spec=suite.spec, scene=suite.scene(),
+            has_values=self.algo.has_value and suite.value_map() is not None,
+            has_frames=suite.can_render,
+            run_name=f"{run_spec.name} on {run_spec.suite}, seed {run_spec.seed}",
+            config=run_spec.resolved(), resumed=resumed, segment=self.state.segments,
+            recording_id=self.state.recording_id)
+        sinks: list[Sink] = [JsonLinesSink(setup)]
+        for name in self.run_cfg.sinks:
+            sinks.append(registry.load_sink(name)(setup))
+        return FanOut(sinks)
+
+    def collect(self, it: int) -> Trajectories | None:
+        """This iteration's generator rollouts (None for methods that need none)."""
+        if not self.algo.uses_rollouts:
+            return None
+        # Starts are drawn from a seed of this iteration's own, so a resumed run draws the same.
+        batch = collect(self.env, self.algo.policy(), self.algo.context(self.task),
+                        horizon=self.suite.spec.horizon, terminal=self.run_cfg.terminal,
+                        deterministic=False, generator=self.collect_gen,
+                        seed=(self.run_spec.seed + 7) * 7_919 + it)
+        self.state.env_steps += batch.env_steps
+        return batch
+
+    def learn(self, progress: ProgressFn | None = None) -> None:
+        """The loop: collect, update, evaluators, write - until the last iteration or a signal."""
+        run, state, algo = self.run_cfg, self.state, self.algo
         with _StopFlag() as stop:
-            for it in range(loop["next"], run.iterations):
-                row = _iteration(it, spec, suite, algo, demos, env, eval_env, all_env, all_starts,
-                                 vmap if has_values else None, recorder, loop, task, names,
-                                 collect_gen, eval_gen, eval_seed, can_render,
-                                 clock=lambda: time.perf_counter() - start, phases=phases)
-                wall = time.perf_counter() - start
-                metrics_file.write(row)
-                timing_file.write({"iteration": it, "wall_time": wall}
-                                  | {f"{k}_s": round(v, 6) for k, v in phases.items()})
-                for k, v in phases.items():
-                    loop["phase_seconds"][k] = loop["phase_seconds"].get(k, 0.0) + v
-                recorder.scalars({"time/wall": wall})
-                loop["next"] = it + 1
+            for it in range(state.iteration, run.iterations):
+                state.iteration = it
+                t0 = time.perf_counter()
+                batch = self.collect(it)
+                t1 = time.perf_counter()
+                train = algo.update(self.demos, batch)
+                t2 = time.perf_counter()
+                _check_metrics(train, self.run_spec.algo, it)
+                row: dict[str, Any] = {"iteration": it, "env_steps": state.env_steps} | train
+                row |= self._train_success(batch)
+                for evaluator in self.evaluators:
+                    row |= evaluator.on_iteration(state, algo, self.sink)
+                self.sink.metrics(it, row)
+                phases = {"collect": t1 - t0, "update": t2 - t1,
+                          "evaluate_and_record": time.perf_counter() - t2}
+                self._write_timing(it, phases)
+                state.iteration = it + 1
                 if progress is not None:
-                    progress(it, row | {"wall_time": wall})
+                    progress(it, row | {"wall_time": self.clock()})
                 if stop.signum is not None and it + 1 < run.iterations:
-                    checkpoint()
+                    self.checkpoint()
                     raise Interrupted(stop.signum)
                 if (it + 1) % run.checkpoint_every == 0 or it + 1 == run.iterations:
-                    checkpoint()
-    except (Interrupted, KeyboardInterrupt) as exc:
-        status = "interrupted"
-        interrupted = exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT)
-    except BaseException:
-        status = "failed"
-        raise
-    finally:
-        wall = time.perf_counter() - start
-        final_eval = loop["final_eval"]
-        summary = {
-            "status": status, "algo": spec.algo, "label": spec.name, "suite": spec.suite,
-            "seed": spec.seed, "iterations": run.iterations, "completed_iterations": loop["next"],
-            "env_steps": loop["env_steps"], "wall_time": wall,
-            "phase_seconds": dict(loop["phase_seconds"]),
+                    self.checkpoint()
+
+    def _train_success(self, batch: Trajectories | None) -> dict[str, float]:
+        if batch is None:
+            return {}
+        return {f"train/{t.name}/success": batch.success[batch.task == t.index].float().mean().item()
+                for t in self.suite.spec.tasks}
+
+    def _write_timing(self, it: int, phases: Mapping[str, float]) -> None:
+        self.sink.timing(it, {"wall_time": self.clock()}
+                         | {f"{k}_s": round(v, 6) for k, v in phases.items()})
+        for k, v in phases.items():
+            self.state.phase_seconds[k] = self.state.phase_seconds.get(k, 0.0) + v
+
+    def checkpoint(self) -> None:
+        self.state.wall_offset = self.clock()
+        save_checkpoint(self.path / "checkpoint.pt", self.algo, self.state,
+                        {"collect": self.collect_gen, "eval": self.eval_gen})
+
+    def run(self, progress: ProgressFn | None = None) -> dict[str, Any]:
+        """:meth:`learn`, then the summary (written also when the run fails or is interrupted)."""
+        status = "complete"
+        interrupted: Interrupted | None = None
+        try:
+            self.learn(progress)
+        except (Interrupted, KeyboardInterrupt) as exc:
+            status = "interrupted"
+            interrupted = exc if isinstance(exc, Interrupted) else Interrupted(signal.SIGINT)
+        except BaseException:
+            status = "failed"
+            raise
+        finally:
+            summary = self.summary(status)
+            (self.path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            try:
+                self.sink.close()
+            finally:
+                close_all(self.evaluators)
+                self.env.close()
+        if interrupted is not None:
+            raise interrupted
+        return summary
+
+    def summary(self, status: str) -> dict[str, Any]:
+        run_spec, run, state = self.run_spec, self.run_cfg, self.state
+        names = [t.name for t in self.suite.spec.tasks]
+        final = state.final_eval
+        return {
+            "status": status, "algo": run_spec.algo, "label": run_spec.name,
+            "suite": run_spec.suite, "seed": run_spec.seed, "iterations": run.iterations,
+            "completed_iterations": state.iteration, "env_steps": state.env_steps,
+            "wall_time": self.clock(), "phase_seconds": dict(state.phase_seconds),
             "eval_trials": run.eval_trials, "success_bar": run.success_bar,
-            "final": {n: {k.split("/")[-1]: v for k, v in final_eval.items()
+            "final": {n: {k.split("/")[-1]: v for k, v in final.items()
                           if k.startswith(f"eval/{n}/")} for n in names},
-            "first_bar": loop["bar"], "bar_held": loop["held"], "bar_hold": run.bar_hold,
-            "demos": str(demo_file), "run_dir": str(path),
-            "recording": str(path / "recording.rrd"), "recording_segments": loop["segments"],
+            "final_at_bar": bool(final) and at_bar(final, names, run.success_bar),
+            "first_bar": state.first_bar, "bar_held": state.bar_held, "bar_hold": run.bar_hold,
+            "demos": str(self.demo_file), "run_dir": str(self.path),
+            "recording": str(self.path / "recording.rrd"), "recording_segments": state.segments,
         }
-        (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        metrics_file.close()
-        timing_file.close()
-        recorder.close()
-        for e in (env, eval_env, all_env):
-            if e is not None:
-                e.close()
-    if interrupted is not None:
-        raise interrupted
-    return summary
-
-
-def _iteration(it: int, spec: RunSpec, suite: Suite, algo: Algorithm, demos: Trajectories, env,
-               eval_env, all_env, all_starts, vmap, recorder: Recorder, loop: dict[str, Any],
-               task: torch.Tensor, names: list[str], collect_gen: torch.Generator,
-               eval_gen: torch.Generator, eval_seed: int, can_render: bool,
-               clock: Callable[[], float], phases: dict[str, float]) -> dict[str, Any]:
-    """One iteration: collect, update, (evaluate), record. Returns the metrics row; `phases`
-    receives the seconds spent collecting, updating, and evaluating and recording."""
-    run = spec.run
-    batch = None
-    t0 = time.perf_counter()
-    if algo.uses_rollouts:
-        # Starts are drawn from a seed of this iteration's own, so a resumed run draws the same.
-        batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                        terminal=run.terminal, deterministic=False, generator=collect_gen,
-                        seed=(spec.seed + 7) * 7_919 + it)
-        loop["env_steps"] += batch.env_steps
-    t1 = time.perf_counter()
-    train = algo.update(demos, batch)
-    t2 = time.perf_counter()
-    phases["collect"] = t1 - t0
-    phases["update"] = t2 - t1
-    _check_metrics(train, spec.algo, it)
-    row: dict[str, Any] = {"iteration": it, "env_steps": loop["env_steps"]} | train
-    if batch is not None:
-        for t in suite.spec.tasks:
-            mine = batch.task == t.index
-            row[f"train/{t.name}/success"] = batch.success[mine].float().mean().item()
-    last = it == run.iterations - 1
-    recorder.set_iteration(it)
-    if it % run.eval_every == 0 or last:
-        ev = evaluate(suite, algo, eval_env, all_env, all_starts[1] if all_starts else None,
-                      run, eval_gen, seed=eval_seed + it)
-        row |= ev.metrics
-        loop["final_eval"] = ev.metrics
-        loop["assignment"] = ev.assignment
-        recorder.rollouts(ev.task, ev.positions, ev.length, ev.success)
-        point = {"iteration": it, "env_steps": loop["env_steps"], "wall_time": clock()}
-        if all(ev.metrics[f"eval/{n}/success"] >= run.success_bar for n in names):
-            loop["bar"] = loop["bar"] or point
-            loop["streak"] = loop["streak"] + [point]
-            if loop["held"] is None and len(loop["streak"]) >= run.bar_hold:
-                loop["held"] = loop["streak"][0]
-        else:
-            loop["streak"] = []
-    if vmap is not None and (it % run.value_map_every == 0 or last):
-        obs = torch.as_tensor(vmap.obs)
-        maps = {t.name: algo.value(obs, _task_context(algo, t.index, len(obs),
-                                                      loop["assignment"])).numpy()
-                for t in suite.spec.tasks}
-        recorder.value_maps(maps, vmap.mask)
-    if can_render and (it % run.render_every == 0 or last):
-        for t in suite.spec.tasks:
-            frames = suite.render(algo.policy(), _task_context(algo, t.index, 1, loop["assignment"]),
-                                  t.index, seed=eval_seed + it)
-            if frames is not None:
-                recorder.frames(t.name, frames)
-    recorder.scalars({k: v for k, v in row.items() if k != "iteration"})
-    phases["evaluate_and_record"] = time.perf_counter() - t2
-    return row

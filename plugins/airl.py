@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mtirl.adversarial import airl_logit, airl_reward
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
+from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
-from mtirl.imitation import AdversarialConfig, AdversarialImitation, PerTask
 
 
 @dataclass(frozen=True)
@@ -35,14 +35,23 @@ class SingleTaskAIRL(AdversarialImitation):
     Config = AIRLConfig
     disc_uses_context = False
 
-    def __init__(self, ctx: AlgorithmContext, config: AIRLConfig | None = None) -> None:
-        super().__init__(ctx, config or AIRLConfig(), ctx_dim=1)
+    def __init__(self, setup: AlgorithmContext, config: AIRLConfig | None = None) -> None:
+        super().__init__(setup, config or AIRLConfig(), context_dim=1)
+
+    @property
+    def beta(self) -> float:
+        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
+        cfg = self.config
+        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
+
+    def schedule_metrics(self) -> dict[str, float]:
+        return {"beta": self.beta}
 
     def logit(self, f, steps, log_pi):
         return airl_logit(f, log_pi)  # f - log pi
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
-        return airl_reward(f, log_pi, beta)  # f - (1 - beta) log pi
+    def pseudo_reward(self, f, steps, log_pi):
+        return airl_reward(f, log_pi, self.beta)  # f - (1 - beta) log pi
 
 
 class AIRL(PerTask):

@@ -33,33 +33,29 @@ class BC(Algorithm):
     uses_rollouts = False
     learns_reward = False
 
-    def __init__(self, ctx: AlgorithmContext, config: BCConfig | None = None) -> None:
-        super().__init__(ctx, config or BCConfig())
+    def __init__(self, setup: AlgorithmContext, config: BCConfig | None = None) -> None:
+        super().__init__(setup, config or BCConfig())
         with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(ctx.seed)
+            torch.manual_seed(setup.seed)
             self.pi = make_policy(self.spec, self.spec.n_tasks, self.config.hidden)
         self.opt = torch.optim.Adam(self.pi.parameters(), lr=self.config.lr)
 
     def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:
-        acted = expert.acted
-        T = expert.horizon
-        obs = expert.obs[:T][acted]
-        ctx = self.context(expert.task).unsqueeze(0).expand(T, -1, -1)[acted]
-        actions = expert.actions[acted]
+        steps = expert.flat(expert.acted, context=self.context(expert.task))
         for _ in range(self.config.steps_per_iteration):
-            loss = -self.pi.log_prob(obs, ctx, actions).mean()
+            loss = -self.pi.log_prob(steps.obs, steps.context, steps.actions).mean()
             self.opt.zero_grad()
             loss.backward()
             self.opt.step()
         with torch.no_grad():
-            entropy = self.pi.distribution(obs, ctx).entropy().mean().item()
+            entropy = self.pi.distribution(steps.obs, steps.context).entropy().mean().item()
         return {"bc/loss": loss.item(), "gen/entropy": entropy}
 
     def policy(self) -> Policy:
         return self.pi
 
-    def reward(self, obs, actions, context, absorbing):
-        raise NotImplementedError("bc learns no reward")
+    def reward(self, obs, actions, next_obs, done, context, *, absorbing=None, next_absorbing=None):
+        raise NotImplementedError("bc learns no reward (learns_reward = False)")
 
     def state_dict(self) -> dict[str, Any]:
         return {"pi": self.pi.state_dict(), "opt": self.opt.state_dict()}

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mtirl.adversarial import gail_reward
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation
+from mtirl.adversarial_math import gail_reward
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
-from mtirl.imitation import AdversarialConfig, AdversarialImitation
 
 
 @dataclass(frozen=True)
@@ -30,11 +30,11 @@ class CGAIL(AdversarialImitation):
     Config = CGAILConfig
     disc_uses_context = True
 
-    def __init__(self, ctx: AlgorithmContext, config: CGAILConfig | None = None) -> None:
-        super().__init__(ctx, config or CGAILConfig(), ctx_dim=ctx.spec.n_tasks)
+    def __init__(self, setup: AlgorithmContext, config: CGAILConfig | None = None) -> None:
+        super().__init__(setup, config or CGAILConfig(), context_dim=setup.spec.n_tasks)
 
     def logit(self, f, steps, log_pi):
         return f
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f, steps, log_pi):
         return gail_reward(f) - self.config.entropy_weight * log_pi  # -log(1 - D) + lambda_H H

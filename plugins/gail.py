@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from mtirl.adversarial import gail_reward
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
+from mtirl.adversarial_math import gail_reward
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
-from mtirl.imitation import AdversarialConfig, AdversarialImitation, PerTask
 
 
 @dataclass(frozen=True)
@@ -33,13 +33,13 @@ class SingleTaskGAIL(AdversarialImitation):
     Config = GAILConfig
     disc_uses_context = False
 
-    def __init__(self, ctx: AlgorithmContext, config: GAILConfig | None = None) -> None:
-        super().__init__(ctx, config or GAILConfig(), ctx_dim=1)
+    def __init__(self, setup: AlgorithmContext, config: GAILConfig | None = None) -> None:
+        super().__init__(setup, config or GAILConfig(), context_dim=1)
 
     def logit(self, f, steps, log_pi):
         return f
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f, steps, log_pi):
         return gail_reward(f) - self.config.entropy_weight * log_pi  # -log(1 - D) + lambda_H H
 
 

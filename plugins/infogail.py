@@ -22,10 +22,10 @@ from typing import Any
 import torch
 from torch.nn import functional as F
 
-from mtirl.adversarial import categorical_posterior_log_prob, gail_reward
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, Steps
+from mtirl.adversarial_math import categorical_posterior_log_prob, gail_reward
 from mtirl.api import AlgorithmContext, Trajectories
 from mtirl.config import param
-from mtirl.imitation import AdversarialConfig, AdversarialImitation, Steps
 from mtirl.nets import encode_actions, mlp, state_features
 
 
@@ -50,12 +50,12 @@ class InfoGAIL(AdversarialImitation):
     Config = InfoGAILConfig
     disc_uses_context = False
 
-    def __init__(self, ctx: AlgorithmContext, config: InfoGAILConfig | None = None) -> None:
+    def __init__(self, setup: AlgorithmContext, config: InfoGAILConfig | None = None) -> None:
         config = config or InfoGAILConfig()
-        self.n_codes = config.codes or ctx.spec.n_tasks
-        super().__init__(ctx, config, ctx_dim=self.n_codes)
+        self.n_codes = config.codes or setup.spec.n_tasks
+        super().__init__(setup, config, context_dim=self.n_codes)
         self.q_opt = torch.optim.Adam(self.q.parameters(), lr=config.disc_lr)
-        self.code_rng = torch.Generator().manual_seed(ctx.seed + 15485863)
+        self.code_rng = torch.Generator().manual_seed(setup.seed + 15485863)
 
     def build_extra(self) -> None:
         spec = self.spec
@@ -85,7 +85,7 @@ class InfoGAIL(AdversarialImitation):
         lq = categorical_posterior_log_prob(self.q_logits(steps), steps.context)
         return torch.where(steps.absorbing, torch.zeros_like(lq), lq)
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f, steps, log_pi):
         cfg = self.config
         # R = -log(1 - D) - lambda1 log pi + lambda2 log Q(c|s,a)
         return gail_reward(f) - cfg.lambda1 * log_pi + cfg.lambda2 * self.info_term(steps)

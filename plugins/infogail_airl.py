@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import torch
 from mtirl_plugins.infogail import InfoGAIL, InfoGAILConfig
 
-from mtirl.adversarial import airl_logit, airl_reward
+from mtirl.adversarial_base import Steps
+from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
 from mtirl.config import param
-from mtirl.imitation import Steps
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,15 @@ class InfoGAILAIRL(InfoGAIL):
 
     Config = InfoGAILAIRLConfig
 
+    @property
+    def beta(self) -> float:
+        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
+        cfg = self.config
+        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
+
+    def schedule_metrics(self) -> dict[str, float]:
+        return {"beta": self.beta}
+
     def disc_log_pi(self, steps: Steps) -> torch.Tensor:
         """log pi(a|s) = logsumexp_c log pi(a|s,c) - log K; 0 in the absorbing state."""
         per_code = [self.learner.log_prob(steps.obs, self.code_context(
@@ -45,6 +54,6 @@ class InfoGAILAIRL(InfoGAIL):
     def logit(self, f, steps, log_pi):
         return airl_logit(f, log_pi)  # f - log pi(a|s)
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f, steps, log_pi):
         # R = f - (1 - beta) log pi(a|s,c) + lambda2 log Q(c|s,a)
-        return airl_reward(f, log_pi, beta) + self.config.lambda2 * self.info_term(steps)
+        return airl_reward(f, log_pi, self.beta) + self.config.lambda2 * self.info_term(steps)

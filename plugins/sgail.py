@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import torch
 
-from mtirl.adversarial import airl_logit, airl_reward
+from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, Steps
+from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
-from mtirl.imitation import AdversarialConfig, AdversarialImitation, Steps
 
 
 @dataclass(frozen=True)
@@ -46,13 +46,22 @@ class SGAIL(AdversarialImitation):
     Config = SGAILConfig
     disc_uses_context = True
 
-    def __init__(self, ctx: AlgorithmContext, config: SGAILConfig | None = None) -> None:
-        super().__init__(ctx, config or SGAILConfig(), ctx_dim=ctx.spec.n_tasks)
+    def __init__(self, setup: AlgorithmContext, config: SGAILConfig | None = None) -> None:
+        super().__init__(setup, config or SGAILConfig(), context_dim=setup.spec.n_tasks)
+
+    @property
+    def beta(self) -> float:
+        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
+        cfg = self.config
+        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
+
+    def schedule_metrics(self) -> dict[str, float]:
+        return {"beta": self.beta}
 
     def logit(self, f: torch.Tensor, steps: Steps, log_pi: torch.Tensor) -> torch.Tensor:
         # log D - log(1 - D) = f - log pi
         return airl_logit(f, log_pi)
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f: torch.Tensor, steps: Steps, log_pi: torch.Tensor) -> torch.Tensor:
         # R = f - (1 - beta) log pi
-        return airl_reward(f, log_pi, beta)
+        return airl_reward(f, log_pi, self.beta)

@@ -285,6 +285,7 @@ class Reacher2(Suite):
 
     Config = Reacher2Config
     run_defaults = {"success_bar": 0.95}
+    can_render = True
     """38/40 successes per task count as solved."""
 
     def __init__(self, config: Reacher2Config | None = None) -> None:
@@ -319,7 +320,7 @@ class Reacher2(Suite):
                      targets=TARGETS.astype(np.float32), target_radius=self.config.success_radius,
                      line_radius=0.002)
 
-    def episode_metrics(self, positions: np.ndarray, length: np.ndarray,
+    def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
                         task: np.ndarray) -> dict[str, np.ndarray]:
         """Final and minimum fingertip-target distance of each episode."""
         dist = np.linalg.norm(positions - TARGETS[task][None], axis=-1)  # [T+1, N]

@@ -54,9 +54,9 @@ class ValueFunction(nn.Module):
     """V_phi(s, c): concat(features(s), c) -> hidden -> 1. (The authors' s -> 128 plus c -> 128,
     added, is the same first layer written as two.)"""
 
-    def __init__(self, obs_dim: int, ctx_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + 1 + ctx_dim, hidden, 1)
+        self.net = mlp(obs_dim + 1 + context_dim, hidden, 1)
 
     def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([state_features(obs, absorbing), context], -1)).squeeze(-1)
@@ -65,11 +65,11 @@ class ValueFunction(nn.Module):
 class PolicyGradientLearner:
     """Owns pi_theta(a|s,c) and V_phi(s,c); :meth:`update` takes one batch and its rewards."""
 
-    def __init__(self, spec: SuiteSpec, config: GeneratorConfig, ctx_dim: int, seed: int) -> None:
+    def __init__(self, spec: SuiteSpec, config: GeneratorConfig, context_dim: int, seed: int) -> None:
         self.spec = spec
         self.config = config
-        self.policy = make_policy(spec, ctx_dim, config.hidden)
-        self.value = ValueFunction(spec.obs_dim, ctx_dim, config.value_hidden)
+        self.policy = make_policy(spec, context_dim, config.hidden)
+        self.value = ValueFunction(spec.obs_dim, context_dim, config.value_hidden)
         self.value_opt = torch.optim.Adam(self.value.parameters(), lr=config.value_lr)
         self.policy_opt = (torch.optim.Adam(self.policy.parameters(), lr=config.ppo_lr)
                            if config.learner == "ppo" else None)
@@ -90,10 +90,8 @@ class PolicyGradientLearner:
         metrics = self._update_value(batch, returns if cfg.value_target == "return" else rewards)
 
         acted = batch.acted
-        T = batch.horizon
-        obs = batch.obs[:T][acted]
-        ctx = batch.context.unsqueeze(0).expand(T, -1, -1)[acted]
-        actions = batch.actions[acted]
+        steps = batch.flat(acted)
+        obs, ctx, actions = steps.obs, steps.context, steps.actions
         a = adv[acted]
         if cfg.normalize_advantages and a.numel() > 1:
             a = (a - a.mean()) / (a.std() + 1e-8)
@@ -119,14 +117,10 @@ class PolicyGradientLearner:
         steps = self.config.bc_init_steps
         if steps == 0:
             return {}
-        acted = expert.acted
-        T = expert.horizon
-        obs = expert.obs[:T][acted]
-        ctx = expert.context.unsqueeze(0).expand(T, -1, -1)[acted]
-        actions = expert.actions[acted]
+        demo = expert.flat(expert.acted)
         opt = torch.optim.Adam(self.policy.parameters(), lr=self.config.bc_init_lr)
         for _ in range(steps):
-            loss = -self.policy.log_prob(obs, ctx, actions).mean()
+            loss = -self.policy.log_prob(demo.obs, demo.context, demo.actions).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -134,11 +128,9 @@ class PolicyGradientLearner:
 
     def _update_value(self, batch: Trajectories, targets: torch.Tensor) -> dict[str, float]:
         cfg = self.config
-        T = batch.horizon
         valid = batch.valid
-        obs = batch.obs[:T][valid]
-        absorbing = batch.absorbing[:T][valid]
-        ctx = batch.context.unsqueeze(0).expand(T, -1, -1)[valid]
+        steps = batch.flat(valid)
+        obs, absorbing, ctx = steps.obs, steps.absorbing, steps.context
         y = targets[valid]
         n = y.shape[0]
         mb = n if cfg.value_minibatch <= 0 else min(cfg.value_minibatch, n)

@@ -31,9 +31,9 @@ class ConditionedPolicy(nn.Module):
 class CategoricalPolicy(ConditionedPolicy):
     """concat(s, c) -> hidden -> softmax over the discrete actions."""
 
-    def __init__(self, obs_dim: int, ctx_dim: int, n_actions: int, hidden: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, context_dim: int, n_actions: int, hidden: Sequence[int]) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + ctx_dim, hidden, n_actions)
+        self.net = mlp(obs_dim + context_dim, hidden, n_actions)
 
     def logits(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, context], dim=-1))
@@ -57,10 +57,10 @@ class GaussianPolicy(ConditionedPolicy):
     exact (no squashing), so the AIRL-form discriminator sees the true density.
     """
 
-    def __init__(self, obs_dim: int, ctx_dim: int, action_dim: int, hidden: Sequence[int],
+    def __init__(self, obs_dim: int, context_dim: int, action_dim: int, hidden: Sequence[int],
                  init_log_std: float = -0.5) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + ctx_dim, hidden, action_dim)
+        self.net = mlp(obs_dim + context_dim, hidden, action_dim)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Independent:
@@ -82,8 +82,8 @@ def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.
     return (-(actions - mean) ** 2 / (2 * var) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
 
-def make_policy(spec: SuiteSpec, ctx_dim: int, hidden: Sequence[int]) -> ConditionedPolicy:
+def make_policy(spec: SuiteSpec, context_dim: int, hidden: Sequence[int]) -> ConditionedPolicy:
     """A categorical policy for discrete suites, a Gaussian one for continuous suites."""
     if spec.discrete:
-        return CategoricalPolicy(spec.obs_dim, ctx_dim, spec.action_dim, hidden)
-    return GaussianPolicy(spec.obs_dim, ctx_dim, spec.action_dim, hidden)
+        return CategoricalPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden)
+    return GaussianPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden)

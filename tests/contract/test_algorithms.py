@@ -72,9 +72,22 @@ def test_algorithm_contract(name, suite_demos):
         assert acts.shape == (6,) and acts.dtype == torch.int64 and ((acts >= 0) & (acts < 4)).all()
     else:
         assert acts.shape == (6, 2) and acts.dtype == torch.float32 and torch.isfinite(acts).all()
+    done = torch.zeros(6, dtype=torch.bool)
     if algo.learns_reward:
-        r = algo.reward(obs, acts, ctx, torch.zeros(6, dtype=torch.bool))
+        r = algo.reward(obs, acts, obs, done, ctx)
         assert r.shape == (6,) and torch.isfinite(r).all()
+    else:
+        with pytest.raises(NotImplementedError):
+            algo.reward(obs, acts, obs, done, ctx)
+    # the declared capabilities hold: a value function exactly where has_value says so
+    if algo.has_value:
+        v = algo.value(obs, ctx)
+        assert v.shape == (6,) and torch.isfinite(v).all()
+    else:
+        with pytest.raises(NotImplementedError):
+            algo.value(obs, ctx)
+    # beta is logged by exactly the methods that have one
+    assert ("beta" in metrics) == hasattr(algo.config, "beta")
 
     # state_dict round trip through torch.save / torch.load(weights_only=True)
     batch = rollouts(suite, algo, 7)

@@ -39,16 +39,20 @@ class LeakyEnv(GridVectorEnv):
         return obs.astype(np.float64), r, term, trunc, info
 
 
-class BrokenGrid(Grid2):
-    def make_env(self, envs_per_task, seed):
-        return LeakyEnv(np.repeat(np.arange(2), envs_per_task), self.config.horizon, seed,
-                        self.config.encoding)
+class LostGrid(Grid2):
+    """Broken on purpose: an expert that always moves +x."""
 
     def expert(self):
         class Lost:
             def act(self, obs, context, *, deterministic, generator=None):
-                return torch.zeros(obs.shape[0], dtype=torch.int64)  # always +x
+                return torch.zeros(obs.shape[0], dtype=torch.int64)
         return Lost()
+
+
+class BrokenGrid(LostGrid):
+    def make_env(self, envs_per_task, seed):
+        return LeakyEnv(np.repeat(np.arange(2), envs_per_task), self.config.horizon, seed,
+                        self.config.encoding)
 
 
 def test_broken_suite_fails_with_messages_that_name_the_fault():
@@ -57,7 +61,11 @@ def test_broken_suite_fails_with_messages_that_name_the_fault():
     msg = str(info.value)
     assert "obs dtype float64, expected float32" in msg
     assert "episodes were still running after the horizon" in msg
-    assert "expert success per task" in msg and "is below 90%" in msg
+    # the rollout collector (what `mtirl run` uses too) refuses float64 observations
+    assert "returned float64 observations from reset(); mtirl needs float32" in msg
+    with pytest.raises(ConformanceError) as info:
+        check_suite(LostGrid)
+    assert "expert success per task" in str(info.value) and "is below 90%" in str(info.value)
 
 
 @dataclass

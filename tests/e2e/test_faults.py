@@ -52,7 +52,7 @@ def test_interrupted_then_resumed_equals_left_alone(tmp_path, reference):
     assert info.value.exit_code == 143
     summary = json.loads((tmp_path / RUN / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["completed_iterations"] == 8
-    assert load_checkpoint(tmp_path / RUN / "checkpoint.pt")["loop"]["next"] == 8
+    assert load_checkpoint(tmp_path / RUN / "checkpoint.pt")["loop"]["iteration"] == 8
     execute(spec, tmp_path, resume=True)
     assert (tmp_path / RUN / "metrics.jsonl").read_bytes() == reference
     assert json.loads((tmp_path / RUN / "summary.json").read_text())["status"] == "complete"
@@ -90,7 +90,7 @@ def test_signal_stops_cleanly_and_resume_matches(tmp_path, reference, sig, code)
     summary = json.loads((tmp_path / RUN / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     ckpt = load_checkpoint(tmp_path / RUN / "checkpoint.pt")
-    assert ckpt["loop"]["next"] == summary["completed_iterations"] < ITERS
+    assert ckpt["loop"]["iteration"] == summary["completed_iterations"] < ITERS
     # the recording was flushed and closed: readable as it is
     assert sum(1 for _ in RrdReader(str(tmp_path / RUN / "recording.rrd")).stream()) > 0
     again = subprocess.run(_cli(tmp_path, "--resume"), capture_output=True, text=True, timeout=300)
@@ -103,7 +103,7 @@ def test_sigkill_then_resume_continues_from_the_last_checkpoint(tmp_path, refere
     done = _start_and_signal(tmp_path, signal.SIGKILL, after_rows=8)
     assert done.returncode == -signal.SIGKILL
     ckpt = load_checkpoint(tmp_path / RUN / "checkpoint.pt")
-    assert ckpt["loop"]["next"] in (3, 6, 9, 12)
+    assert ckpt["loop"]["iteration"] in (3, 6, 9, 12)
     again = subprocess.run(_cli(tmp_path, "--resume"), capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
     assert (tmp_path / RUN / "metrics.jsonl").read_bytes() == reference
@@ -130,7 +130,7 @@ def test_numerical_fault_names_the_quantity_and_keeps_the_last_good_checkpoint(t
     result = runner.invoke(app, args, terminal_width=200)
     assert result.exit_code == 1
     assert "disc/loss became nan at iteration 7" in result.output
-    assert load_checkpoint(tmp_path / RUN / "checkpoint.pt")["loop"]["next"] == 6
+    assert load_checkpoint(tmp_path / RUN / "checkpoint.pt")["loop"]["iteration"] == 6
     assert json.loads((tmp_path / RUN / "summary.json").read_text())["status"] == "failed"
     assert len(read_metrics(tmp_path / RUN / "metrics.jsonl")) == 7
 
@@ -173,7 +173,7 @@ def test_resume_refuses_a_different_config(tmp_path):
     result = runner.invoke(app, base + ["--set", "beta=0.5"])
     assert result.exit_code == 2 and "different config" in result.output
     assert (tmp_path / RUN / "metrics.jsonl").read_bytes() == before
-    assert torch.load(tmp_path / RUN / "checkpoint.pt", weights_only=True)["loop"]["next"] == 2
+    assert torch.load(tmp_path / RUN / "checkpoint.pt", weights_only=True)["loop"]["iteration"] == 2
 
 
 def test_matrix_resumes_an_unfinished_cell(tmp_path, reference):
@@ -200,9 +200,12 @@ def test_matrix_resumes_an_unfinished_cell(tmp_path, reference):
     (["--set", "run.envs_per_task=0"], "run.envs_per_task=0 is out of range"),
     (["--set", "generator.value_lr=-1"], "generator.value_lr=-1.0 is out of range"),
     (["--set", "beta=1.5"], "beta=1.5 is out of range"),
-    (["--seed", "-1"], "seed must be >= 0"),
+    (["--seed", "-1"], "seed must be in 0..4294967295, got -1"),
+    (["--seed", "99999999999999999999"], "seed must be in 0..4294967295"),
+    (["--set", "run.envs_per_task=100000000"], "lower run.envs_per_task or run.eval_trials"),
     (["--set", "run.eval_every=ten"], "run.eval_every='ten' is not an integer"),
     (["--set", "run.demo_file=/no/such/demos.npz"], "demonstration file /no/such/demos.npz does not exist"),
+    (["--set", "run.demo_file=/tmp"], "demonstration file /tmp is a directory, not an .npz file"),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message):
     out = tmp_path / "out"
@@ -211,6 +214,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, message
     assert result.exit_code == 2, result.output
     assert message in result.output
     assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1
+    assert "delete" not in result.output  # never advice to delete what the user supplied
     assert not any(p.suffix in (".jsonl", ".pt", ".rrd") for p in out.rglob("*"))
 
 

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from mtirl.adversarial import (
+from mtirl.adversarial_math import (
     airl_logit,
     airl_reward,
     discriminator_loss,

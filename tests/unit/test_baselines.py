@@ -10,12 +10,11 @@ from mtirl_plugins.infogail import InfoGAIL, mutual_information_bound
 from mtirl_plugins.infogail_airl import InfoGAILAIRL
 from mtirl_tasks.grid2 import Grid2
 
-from mtirl.adversarial import gail_reward
-from mtirl.api import AlgorithmContext
+from mtirl.adversarial_math import gail_reward
+from mtirl.api import AlgorithmContext, steps_of
 from mtirl.demos import make_demos
-from mtirl.imitation import Steps
+from mtirl.evaluation import evaluate
 from mtirl.rollout import collect
-from mtirl.runner import RunConfig, evaluate
 
 
 @pytest.fixture(scope="module")
@@ -41,12 +40,13 @@ def test_mutual_information_bound_by_hand():
 def test_infogail_reward_terms(suite):
     algo = ctx(suite, InfoGAIL)
     obs = torch.zeros(2, suite.spec.obs_dim)
-    steps = Steps(obs, torch.tensor([0, 1]), torch.eye(2), torch.tensor([False, True]))
+    steps = steps_of(obs, torch.tensor([0, 1]), obs, torch.zeros(2, dtype=torch.bool), torch.eye(2),
+                     absorbing=torch.tensor([False, True]))
     f = torch.tensor([0.0, 2.0])
     log_pi = torch.log(torch.tensor([0.5, 1.0]))
     with torch.no_grad():
         lq = torch.log_softmax(algo.q_logits(steps), -1)
-    r = algo.pseudo_reward(f, steps, log_pi, beta=0.0)
+    r = algo.pseudo_reward(f, steps, log_pi)
     # lambda1 = 0, lambda2 = 1: R = softplus(f) + log Q(c|s,a); log Q is 0 when absorbing
     assert r[0].item() == pytest.approx(math.log(2.0) + lq[0, 0].item(), abs=1e-6)
     assert r[1].item() == pytest.approx(math.log(1 + math.e ** 2), abs=1e-6)
@@ -63,7 +63,7 @@ def test_infogail_airl_uses_the_code_marginal_in_d(suite):
     algo = ctx(suite, InfoGAILAIRL)
     obs = torch.as_tensor(suite.make_env(1, 0).reset(seed=1)[0])
     a = torch.tensor([1, 3])
-    steps = Steps(obs, a, torch.eye(2), torch.tensor([False, False]))
+    steps = steps_of(obs, a, obs, torch.zeros(2, dtype=torch.bool), torch.eye(2))
     with torch.no_grad():
         p0 = algo.learner.policy.distribution(obs, torch.eye(2)[[0, 0]]).probs[[0, 1], a]
         p1 = algo.learner.policy.distribution(obs, torch.eye(2)[[1, 1]]).probs[[0, 1], a]
@@ -86,7 +86,7 @@ def test_cgail_discriminator_sees_the_task(suite):
     a = torch.zeros(2, dtype=torch.int64)
     no = torch.zeros(2, dtype=torch.bool)
     with torch.no_grad():
-        f = algo.f(Steps(obs, a, torch.eye(2), no))
+        f = algo.f(steps_of(obs, a, obs, no, torch.eye(2)))
     assert f[0] != f[1]
 
 
@@ -141,7 +141,7 @@ def test_best_assignment_evaluation_finds_swapped_codes(suite):
     env = suite.make_env(10, 0)
     n, opts = suite.reset_options_all_starts()
     all_env = suite.make_env(n, 0)
-    ev = evaluate(suite, algo, env, all_env, opts, RunConfig(), torch.Generator(), seed=0)
+    ev = evaluate(suite, algo, env, all_env, opts, "absorbing", torch.Generator(), seed=0)
     assert ev.assignment == [1, 0]
     assert ev.metrics["eval/bottom_left/code"] == 1.0 and ev.metrics["eval/top_right/code"] == 0.0
     assert ev.metrics["eval/bottom_left/success"] == 1.0

@@ -14,7 +14,8 @@ def fake_plugins(monkeypatch, tmp_path):
     (tmp_path / "notanalgo_mod.py").write_text("class Thing:\n    pass\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     real = registry._entry_points
-    extra: dict[str, list[md.EntryPoint]] = {"mtirl.algorithms": [], "mtirl.suites": []}
+    extra: dict[str, list[md.EntryPoint]] = {"mtirl.algorithms": [], "mtirl.suites": [],
+                                             "mtirl.sinks": []}
     monkeypatch.setattr(registry, "_entry_points", lambda group: real(group) + extra[group])
     yield extra
     sys.modules.pop("broken_plugin_mod", None)

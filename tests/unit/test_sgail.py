@@ -5,10 +5,9 @@ import torch
 from mtirl_plugins.sgail import SGAIL, SGAILConfig
 from mtirl_tasks.grid2 import Grid2
 
-from mtirl.adversarial import airl_reward
+from mtirl.adversarial_math import airl_reward
 from mtirl.api import AlgorithmContext
 from mtirl.demos import make_demos
-from mtirl.imitation import Steps
 from mtirl.rollout import collect
 
 
@@ -42,10 +41,12 @@ def test_generator_reward_is_f_minus_one_minus_beta_log_pi(setup, monkeypatch):
 
     monkeypatch.setattr(algo.learner, "update", capture)
     algo.update(demos, gen)
-    st = Steps.of(gen)
+    st = gen.flat()
     obs, act, ctx, absb = st.obs, st.actions, st.context, st.absorbing
     with torch.no_grad():
-        f = algo.reward(obs, act, ctx, absb)  # f after the discriminator step (w_{i+1})
+        # f after the discriminator step (w_{i+1})
+        f = algo.reward(obs, act, st.next_obs, st.done, ctx, absorbing=absb,
+                        next_absorbing=st.next_absorbing)
         logp = algo.learner.log_prob(obs, ctx, act, absb)
     # log pi was computed before the update; the policy has not moved (learner.update patched)
     expected = airl_reward(f, logp, 0.7)
