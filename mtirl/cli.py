@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import sys
 import warnings
 from pathlib import Path
@@ -85,22 +87,29 @@ def demos(
     set_: Annotated[list[str] | None, typer.Option("--set", help="run.demos=N, suite.key=value ...")] = None,
 ) -> None:
     """Generate (or find) the cached expert demonstrations a run of this suite will use."""
-    from mtirl.config import apply_overrides
-    from mtirl.demos import get_demos
-    from mtirl.runner import RunConfig
+    from mtirl.demos import get_demos_info, load_demos, validate_demos
+    from mtirl.runner import resolve_suite
 
     try:
         overrides = parse_set_options(set_ or [])
         bad = [k for k in overrides if not k.startswith(("run.", "suite."))]
         if bad:
             raise MtirlError(f"mtirl demos takes run.* and suite.* keys only, got {', '.join(bad)}")
-        suite_cls = registry.load_suite(suite)
-        run_cfg = apply_overrides(RunConfig(), {k[4:]: v for k, v in overrides.items()
-                                                if k.startswith("run.")}, what="run", prefix="run.")
-        suite_obj = suite_cls(apply_overrides(
-            suite_cls.Config(), {k[6:]: v for k, v in overrides.items() if k.startswith("suite.")},
-            what=f"suite {suite!r}", prefix="suite."))
-        trajs, path = get_demos(suite_obj, run_cfg.demos, run_cfg.demo_seed, run_cfg.terminal)
+        # the same resolution as `mtirl run`: the suite's run_defaults, then the overrides
+        suite_cls, run_cfg, suite_cfg = resolve_suite(
+            suite, {k[4:]: v for k, v in overrides.items() if k.startswith("run.")},
+            {k[6:]: v for k, v in overrides.items() if k.startswith("suite.")})
+        suite_obj = suite_cls(suite_cfg)
+        if run_cfg.demo_file:
+            path = Path(run_cfg.demo_file)
+            trajs, _ = load_demos(path)
+            validate_demos(trajs, suite_obj, path)
+            how = "read from your file (run.demo_file)"
+        else:
+            trajs, path, generated = get_demos_info(suite_obj, run_cfg.demos, run_cfg.demo_seed,
+                                                    run_cfg.terminal)
+            how = f"generated now and cached {CACHE_WHERE}" if generated else \
+                f"found in the cache {CACHE_WHERE}"
     except MtirlError as exc:
         raise _fail(exc) from None
     table = Table("task", "episodes", "successes", "mean length")
@@ -109,6 +118,8 @@ def demos(
         table.add_row(t.name, str(int(m.sum())), str(int(trajs.success[m].sum())),
                       f"{trajs.length[m].float().mean().item():.2f}")
     console.print(table)
+    console.print(f"demonstrations {how}", soft_wrap=True)
+    # the path stays the last line, alone, so scripts can take it from there
     console.print(f"demonstrations: {path}", soft_wrap=True)
 
 
@@ -136,23 +147,39 @@ def run(
     except MtirlError as exc:
         raise _fail(exc) from None
 
+    if force and resume:
+        raise _fail(MtirlError("--force and --resume exclude each other"))
+    trials, total = spec.run.eval_trials, spec.run.iterations
     latest: dict[str, Any] = {}
-    columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
-               MofNCompleteColumn(), TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
-               TextColumn("eta"), TimeRemainingColumn()]
-    with Progress(*columns, console=console, transient=True) as progress:
-        bar = progress.add_task(f"{algo}/{suite}/{seed}", total=spec.run.iterations, status="")
+
+    def scores() -> str:
+        return "  ".join(f"{n} {round(latest[f'eval/{n}/success'] * trials)}/{trials}"
+                         for n in names if f"eval/{n}/success" in latest)
+
+    if console.is_terminal:
+        columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
+                   MofNCompleteColumn(), TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
+                   TextColumn("eta"), TimeRemainingColumn()]
+        display: Progress | contextlib.nullcontext[None] = Progress(
+            *columns, console=console, transient=True)
+    else:
+        # a transient bar leaves nothing in a redirected log: one plain line per evaluation
+        display = contextlib.nullcontext()
+    with display:
+        if isinstance(display, Progress):
+            bar = display.add_task(f"{algo}/{suite}/{seed}", total=total, status="")
 
         def on_iteration(it: int, row: dict[str, Any]) -> None:
-            if f"eval/{names[0]}/success" in row:
+            evaluated = f"eval/{names[0]}/success" in row
+            if evaluated:
                 latest.update(row)
-            status = "  ".join(
-                f"{n} {round(latest[f'eval/{n}/success'] * spec.run.eval_trials)}/{spec.run.eval_trials}"
-                for n in names if f"eval/{n}/success" in latest)
-            progress.update(bar, completed=it + 1, status=status)
+            if isinstance(display, Progress):
+                display.update(bar, completed=it + 1, status=scores())
+            elif evaluated:
+                console.print(progress_line(it, total, row, scores()), highlight=False,
+                              soft_wrap=True)
+                console.file.flush()
 
-        if force and resume:
-            raise _fail("--force and --resume exclude each other")
         try:
             summary = execute(spec, out, force=force, resume=resume, progress=on_iteration)
         except MtirlError as exc:
@@ -165,29 +192,64 @@ def run(
             err_console.print(f"interrupted by {exc}: checkpoint written; continue with "
                               f"--resume (run folder {path})", soft_wrap=True)
             raise typer.Exit(exc.exit_code) from None
+    print_summary(summary, names, path)
 
+
+CACHE_WHERE = "($MTIRL_CACHE, default ~/.cache/mtirl)"
+CACHE_NOTE = (f"(demonstrations are cached in {CACHE_WHERE[1:-1]}; "
+              "--set run.demo_file=PATH uses your own)")
+
+
+def progress_line(it: int, total: int, row: dict[str, Any], scores: str) -> str:
+    """The plain progress line printed for an evaluation row when stdout is not a terminal.
+
+    `it` is the 0-based iteration, as in metrics.jsonl and the summary's "at iteration N"."""
+    return (f"iteration {it}/{total}  env steps {row.get('env_steps', 0):,}  {scores}  "
+            f"{row.get('wall_time', 0.0):.1f} s")
+
+
+def _at_bar(summary: dict[str, Any], name: str) -> bool:
+    return summary["final"][name]["success"] >= summary["success_bar"]
+
+
+def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None:
+    """The report printed after `mtirl run`: final evaluation table, the bar, where files went."""
     trials = summary["eval_trials"]
-    table = Table("task", "greedy", "sampled", "all starts", "true return", title="final evaluation",
-                  title_justify="left")
+    bar = summary["success_bar"]
+    table = Table("task", "greedy", "sampled", "all starts", "true return", "bar",
+                  title="final evaluation", title_justify="left")
     for n in names:
         f = summary["final"][n]
         table.add_row(n, f"{round(f['success'] * trials)}/{trials}",
                       f"{round(f['success_sampled'] * trials)}/{trials}",
                       f"{f['success_all_starts']:.1%}" if "success_all_starts" in f else "-",
-                      f"{f['return']:.2f}")
+                      f"{f['return']:.2f}", "ok" if _at_bar(summary, n) else "[red]below[/]")
     console.print(table)
     fb = summary["first_bar"]
     if fb:
-        console.print(f"every task first reached {summary['success_bar']:.1%} at iteration "
+        console.print(f"every task first reached {bar:.1%} at iteration "
                       f"{fb['iteration']} ({fb['env_steps']:,} env steps, {fb['wall_time']:.1f} s)")
         held = summary.get("bar_held")
         if held:
             console.print(f"and held it for {summary['bar_hold']} evaluations in a row from iteration "
                           f"{held['iteration']} ({held['env_steps']:,} env steps, {held['wall_time']:.1f} s)")
+        # `is False`: summaries written before the runner recorded final_at_bar say nothing
+        if held and summary.get("final_at_bar") is False:
+            below = ", ".join(f"{n} {round(summary['final'][n]['success'] * trials)}/{trials}"
+                              for n in names if not _at_bar(summary, n))
+            console.print(f"[yellow]the run held the bar from iteration {held['iteration']} but its "
+                          f"final evaluation fell below it:[/] {below} (bar {bar:.1%})",
+                          soft_wrap=True)
     else:
-        console.print(f"the {summary['success_bar']:.1%} bar was not reached on every task")
+        console.print(f"the {bar:.1%} bar was not reached on every task")
     console.print(f"{summary['env_steps']:,} env steps in {summary['wall_time']:.1f} s")
     console.print(f"run folder: {path}", soft_wrap=True)
+    if summary.get("demos"):
+        from mtirl.demos import cache_dir
+
+        console.print(f"demonstrations: {summary['demos']}", soft_wrap=True)
+        if Path(summary["demos"]).is_relative_to(cache_dir()):
+            console.print(CACHE_NOTE, soft_wrap=True)
     console.print(f"open the recording with: [bold]rerun {path / 'recording.rrd'}[/]", soft_wrap=True)
 
 
@@ -199,6 +261,9 @@ def matrix(
     seeds: Annotated[str | None, typer.Option(help="seeds: N, A-B or a comma list")] = None,
     file: Annotated[Path | None, typer.Option(help="TOML matrix file with named variants")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="override for every cell")] = None,
+    iterations: Annotated[int | None, typer.Option(
+        help="training iterations of every cell; wins over run.iterations from --set, the file's "
+        "set and the variants' set")] = None,
     jobs: Annotated[int | None, typer.Option(help="cells run at once (default: the number of cores)")] = None,
     out: Annotated[Path, typer.Option(help="matrix folder")] = Path("runs/matrix"),
 ) -> None:
@@ -229,6 +294,12 @@ def matrix(
         seed_list = parse_seeds(seeds if seeds is not None else (file_seeds or "0"))
         common = {**common, **parse_set_options(set_ or [])}
         cells = cells_of(variants, suite_list, seed_list, common)
+        if iterations is not None:
+            if iterations < 1:
+                raise MtirlError(f"--iterations must be >= 1, got {iterations}")
+            # applied after the variants' own overrides so that it holds in every cell
+            cells = [dataclasses.replace(c, overrides={**c.overrides, "run.iterations": str(iterations)})
+                     for c in cells]
         for cell in cells:  # refuse bad names and values before anything runs
             resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides)
         n_jobs = jobs if jobs is not None else default_jobs()
@@ -239,19 +310,22 @@ def matrix(
 
     state = {c.label: "queued" for c in cells}
     colours = {"queued": "dim", "running": "yellow", "complete": "green", "skipped": "cyan",
+               "busy": "magenta",
                "failed": "red"}
 
     def view() -> Group:
         counts = {k: sum(v == k for v in state.values()) for k in colours}
         line = (f"[bold]{counts['complete'] + counts['skipped']}/{len(cells)} done[/] "
                 f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
-                f"[red]{counts['failed']} failed[/] · {n_jobs} jobs")
-        shown = [k for k, v in state.items() if v in ("running", "failed")][-12:]
+                f"[red]{counts['failed']} failed[/] · "
+                + (f"[magenta]{counts['busy']} running elsewhere[/] · " if counts["busy"] else "")
+                + f"{n_jobs} jobs")
+        shown = [k for k, v in state.items() if v in ("running", "failed", "busy")][-12:]
         if not shown:
             return Group(line)
         table = Table("cell", "status", box=None)
         for label in shown:
-            table.add_row(label, f"[{colours[state[label]]}]{state[label]}[/]")
+            table.add_row(label, f"[{colours.get(state[label], 'white')}]{state[label]}[/]")
         return Group(line, table)
 
     with Live(view(), console=console, refresh_per_second=4) as live:

@@ -125,6 +125,47 @@ def field_names(cls: type, prefix: str = "") -> list[str]:
     return out
 
 
+def _check_key(cls: type, key: str, what: str, prefix: str) -> None:
+    """Refuse a key whose first part is not a field of `cls`, with close-match suggestions."""
+    head = key.partition(".")[0]
+    if head not in {f.name for f in dataclasses.fields(cls)}:
+        close = difflib.get_close_matches(key, field_names(cls), n=3)
+        hint = f"; did you mean {', '.join(prefix + c for c in close)}?" if close else ""
+        raise ConfigError(f"unknown {what} key {prefix + key!r}{hint} (see `mtirl describe`)")
+
+
+def _has_default(f: dataclasses.Field) -> bool:
+    return f.default is not _MISSING or f.default_factory is not _MISSING
+
+
+def build_config(cls: type[C], overrides: Mapping[str, str], *, what: str = "config",
+                 prefix: str = "") -> C:
+    """Construct `cls` from dotted `key=value` overrides and check its bounds.
+
+    Unlike ``apply_overrides(cls(), ...)`` this works for a config with fields that have no
+    default: their values come from `overrides` (a nested config group without a default is
+    built the same way from its dotted keys). A required field missing from `overrides` is a
+    :class:`ConfigError` that says which ``--set`` to pass."""
+    for key in overrides:  # a misspelt key explains a "missing" field better than the miss does
+        _check_key(cls, key, what, prefix)
+    required: dict[str, Any] = {}
+    rest = dict(overrides)
+    for f in dataclasses.fields(cls):
+        if _has_default(f) or not f.init:
+            continue
+        tp = _field_type(cls, f.name)
+        if dataclasses.is_dataclass(tp):
+            sub = {k[len(f.name) + 1:]: rest.pop(k) for k in list(rest)
+                   if k.startswith(f.name + ".")}
+            required[f.name] = build_config(tp, sub, what=what, prefix=f"{prefix}{f.name}.")
+        elif f.name in rest:
+            required[f.name] = _coerce(rest.pop(f.name), tp, prefix + f.name)
+        else:
+            raise ConfigError(f"{what} needs a value for {prefix + f.name!r} (no default): "
+                              f"pass --set {prefix}{f.name}=...")
+    return apply_overrides(cls(**required), rest, what=what, prefix=prefix)
+
+
 def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "config",
                     prefix: str = "") -> C:
     """Return a copy of `config` with dotted `key=value` overrides applied and bounds checked.
@@ -133,13 +174,9 @@ def apply_overrides(config: C, overrides: Mapping[str, str], *, what: str = "con
     nested: dict[str, dict[str, str]] = {}
     direct: dict[str, Any] = {}
     cls = type(config)
-    names = {f.name for f in dataclasses.fields(cls)}
     for key, text in overrides.items():
+        _check_key(cls, key, what, prefix)
         head, _, rest = key.partition(".")
-        if head not in names:
-            close = difflib.get_close_matches(key, field_names(cls), n=3)
-            hint = f"; did you mean {', '.join(prefix + c for c in close)}?" if close else ""
-            raise ConfigError(f"unknown {what} key {prefix + key!r}{hint} (see `mtirl describe`)")
         tp = _field_type(cls, head)
         if rest:
             if not dataclasses.is_dataclass(tp):
@@ -182,17 +219,37 @@ def from_dict(cls: type[C], data: Mapping[str, Any]) -> C:
     return result
 
 
+REQUIRED = "(required)"
+"""What :func:`describe_rows` shows as the default of a field that has none."""
+
+
 def describe_rows(cls: type, prefix: str = "") -> list[tuple[str, str, str, str]]:
-    """(key, type, default, doc) for every field, nested groups flattened with dotted keys."""
+    """(key, type, default, doc) for every field, nested groups flattened with dotted keys.
+
+    Defaults are read from the field declarations, never by calling ``cls()``, so a config with
+    required fields (shown as ``(required)``) can still be described."""
+    return _describe(cls, None, prefix)
+
+
+def _describe(cls: type, defaults: Any, prefix: str) -> list[tuple[str, str, str, str]]:
     rows = []
-    defaults = cls()
     for f in dataclasses.fields(cls):
         tp = _field_type(cls, f.name)
+        if defaults is not None:
+            value: Any = getattr(defaults, f.name)
+        elif f.default is not _MISSING:
+            value = f.default
+        elif f.default_factory is not _MISSING:
+            value = f.default_factory()
+        else:
+            value = _MISSING
         if dataclasses.is_dataclass(tp):
-            rows += describe_rows(tp, prefix + f.name + ".")
+            # a group's own default (a factory with chosen values) beats its class's defaults
+            rows += _describe(tp, None if value is _MISSING else value, prefix + f.name + ".")
             continue
         tname = getattr(tp, "__name__", None) or str(tp).replace("typing.", "")
-        rows.append((prefix + f.name, tname, repr(getattr(defaults, f.name)), f.metadata.get("doc", "")))
+        shown = REQUIRED if value is _MISSING else repr(value)
+        rows.append((prefix + f.name, tname, shown, f.metadata.get("doc", "")))
     return rows
 
 

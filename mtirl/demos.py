@@ -51,29 +51,36 @@ def make_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -
 
 def save_demos(path: Path, demos: Trajectories, key: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # two writers never share one
     with tmp.open("wb") as fh:
         np.savez_compressed(fh, meta=np.array(json.dumps(key)), **demos.to_numpy())
     os.replace(tmp, path)
 
 
-def load_demos(path: Path) -> tuple[Trajectories, dict[str, Any]]:
+def load_demos(path: Path, *, user_file: bool = True) -> tuple[Trajectories, dict[str, Any]]:
+    """Read a demonstration ``.npz`` file -> (trajectories, the key it was generated under).
+
+    `user_file` is False only for files in the cache: those are mtirl's own and regenerable, so
+    only their messages advise deleting them; a file the user supplied is never to be deleted."""
+    advice = "; delete it to regenerate" if not user_file else ""
+    if path.is_dir():
+        raise MtirlError(f"demonstration file {path} is a directory, not an .npz file{advice}")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise MtirlError(f"demonstration file {path} does not exist") from None
     except Exception as exc:
-        raise MtirlError(f"demonstration file {path} is unreadable ({type(exc).__name__}: {exc}); "
-                         "delete it to regenerate") from None
+        raise MtirlError(f"demonstration file {path} is unreadable ({type(exc).__name__}: "
+                         f"{exc}){advice}") from None
     try:
         meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else {}
     except json.JSONDecodeError:
-        raise MtirlError(f"demonstration file {path} is malformed: unreadable metadata") from None
+        raise MtirlError(f"demonstration file {path} is malformed: unreadable metadata{advice}") from None
     try:
         return Trajectories.from_numpy(arrays), meta
     except MtirlError as exc:
-        raise MtirlError(f"demonstration file {path} is malformed: {exc}") from None
+        raise MtirlError(f"demonstration file {path} is malformed: {exc}{advice}") from None
 
 
 def validate_demos(demos: Trajectories, suite: Suite, path: Path) -> None:
@@ -106,12 +113,23 @@ def get_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) ->
 
     A cached file that cannot be read or does not fit the suite is an error (the file is left
     in place for inspection; delete it to regenerate)."""
+    demos, path, _ = get_demos_info(suite, per_task, seed, terminal)
+    return demos, path
+
+
+def get_demos_info(suite: Suite, per_task: int, seed: int,
+                   terminal: TerminalMode) -> tuple[Trajectories, Path, bool]:
+    """As :func:`get_demos`, plus whether the file was generated now (True) or found in the
+    cache (False), so a caller can tell the user that something was written to the cache."""
     path = demo_path(suite, per_task, seed, terminal)
     if path.exists():
-        demos, meta = load_demos(path)
-        validate_demos(demos, suite, path)
+        demos, meta = load_demos(path, user_file=False)
+        try:
+            validate_demos(demos, suite, path)
+        except MtirlError as exc:
+            raise MtirlError(f"{exc}; delete it to regenerate") from None
         if meta == demo_key(suite, per_task, seed, terminal):
-            return demos, path
+            return demos, path, False
     demos = make_demos(suite, per_task, seed, terminal)
     save_demos(path, demos, demo_key(suite, per_task, seed, terminal))
-    return demos, path
+    return demos, path, True

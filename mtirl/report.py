@@ -3,7 +3,8 @@
 Per (variant, suite, task): final greedy success over seeds as the mean with a 95% stratified-
 bootstrap confidence interval and the interquartile mean, from rliable (Agarwal et al. 2021),
 plus the same for success from every start where the suite has them. Curves: success against
-iteration and against environment steps, mean over seeds with a 95% bootstrap band.
+iteration and against environment steps, mean over seeds with a 95% bootstrap band (the band
+is explained under the figure and in table.md).
 """
 
 from __future__ import annotations
@@ -56,9 +57,7 @@ def make_report(folder: Path) -> list[Path]:
     runs = _runs(folder)
     if not runs:
         raise MtirlError(f"{folder} holds no complete runs (looked for */*/seed*/summary.json)")
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
-    for r in runs:
-        groups[(r.get("label", r["algo"]), r["suite"])].append(r)
+    groups = _groups(runs)
 
     rows = []
     for (label, suite), rs in sorted(groups.items()):
@@ -100,17 +99,65 @@ def make_report(folder: Path) -> list[Path]:
             md.append(f"| {r['variant']} | {r['suite']} | {r['task']} | {r['measure']} | {r['seeds']} "
                       f"| {r['mean']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] | {r['iqm']:.3f} "
                       f"| {r['per_seed']} |")
+    md += ["", TABLE_NOTE, "", f"curves.png: {BAND_TEXT}."]
     md_path = folder / "table.md"
     md_path.write_text("\n".join(md) + "\n")
     curves = _curves(folder, groups)
     return [md_path, csv_path, curves]
 
 
+TABLE_NOTE = ("mean [95% CI]: the mean over seeds of the final greedy success with rliable's 95% "
+              "stratified-bootstrap confidence interval; IQM: the interquartile mean over seeds.")
+BAND_TEXT = ("line = mean greedy success over seeds; shaded band = 95% bootstrap confidence "
+             "interval of that mean over seeds (none with a single seed)")
+"""What the curves' line and band are; printed under the figure and in table.md."""
+
+
+def compact_number(x: float, _pos: Any = None) -> str:
+    """A tick label short enough not to run into its neighbours: 500, 1.5k, 120k, 1.2M, 3B.
+
+    `_pos` lets matplotlib's ``FuncFormatter`` call it directly."""
+    exp = 0
+    while exp < 3 and abs(x) >= 1000 ** (exp + 1):
+        exp += 1
+    text = f"{x / 1000 ** exp:.3g}"
+    if abs(float(text)) >= 1000 and exp < 3:  # 999,999 rounds to 1000k: say 1M
+        exp += 1
+        text = f"{x / 1000 ** exp:.3g}"
+    return text + ("", "k", "M", "B")[exp]
+
+
+def _groups(runs: list[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in runs:
+        groups[(r.get("label", r["algo"]), r["suite"])].append(r)
+    return groups
+
+
+def curves_figure(folder: Path) -> Any:
+    """The learning-curve ``matplotlib.figure.Figure`` of a matrix folder (not saved)."""
+    runs = _runs(folder)
+    if not runs:
+        raise MtirlError(f"{folder} holds no complete runs (looked for */*/seed*/summary.json)")
+    return _figure(_groups(runs))
+
+
 def _curves(folder: Path, groups: dict[tuple[str, str], list[dict[str, Any]]]) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = _figure(groups)
+    path = folder / "curves.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _figure(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
 
     suites = sorted({s for _, s in groups})
     tasks_of = {s: list(next(rs for (_, su), rs in groups.items() if su == s)[0]["final"]) for s in suites}
@@ -146,9 +193,14 @@ def _curves(folder: Path, groups: dict[tuple[str, str], list[dict[str, Any]]]) -
                 ax.set_ylabel("greedy success")
                 ax.set_ylim(-0.02, 1.02)
                 ax.grid(alpha=0.3)
+                if row_i == 2 * si + 1:
+                    ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+                    ax.xaxis.set_major_formatter(FuncFormatter(compact_number))
+                else:
+                    ax.xaxis.set_major_locator(MaxNLocator(nbins=6, integer=True))
         axes[2 * si, 0].legend(fontsize=8, loc="lower right")
-    fig.tight_layout()
-    path = folder / "curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    height = fig.get_figheight()
+    fig.text(0.5, 0.12 / height, BAND_TEXT, ha="center", va="bottom", fontsize=9)
+    # leave room at the bottom for that caption
+    fig.tight_layout(rect=(0, 0.45 / height, 1, 1))
+    return fig

@@ -63,3 +63,29 @@ def test_run_writes_the_run_folder_and_refuses_to_overwrite(tmp_path):
     again = runner.invoke(app, args)
     assert again.exit_code == 2 and "already holds" in again.output
     assert (folder / "metrics.jsonl").read_bytes() == before
+
+
+def test_demos_resolves_like_run_with_the_suites_run_defaults(monkeypatch, tmp_path):
+    import importlib.metadata as md
+    import sys
+
+    from mtirl import registry
+
+    (tmp_path / "fewdemos_mod.py").write_text(
+        "from mtirl_tasks.grid2 import Grid2\n\n\nclass FewDemos(Grid2):\n"
+        "    run_defaults = {'demos': 3}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = registry._entry_points
+    extra = [md.EntryPoint("grid2-few", "fewdemos_mod:FewDemos", "mtirl.suites")]
+    monkeypatch.setattr(registry, "_entry_points",
+                        lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+    try:
+        result = runner.invoke(app, ["demos", "--suite", "grid2-few"], terminal_width=300)
+        assert result.exit_code == 0, result.output
+        # 3 episodes per task: the suite's run default, as `mtirl run` would use
+        assert "3per-task" in result.output.splitlines()[-1]
+        result = runner.invoke(app, ["demos", "--suite", "grid2-few", "--set", "run.demos=2"],
+                               terminal_width=300)
+        assert "2per-task" in result.output.splitlines()[-1]
+    finally:
+        sys.modules.pop("fewdemos_mod", None)
