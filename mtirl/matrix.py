@@ -2,7 +2,9 @@
 
 A variant is a named algorithm configuration (``sgail-erc`` = ``sgail`` with ``beta=0.9``). Cells
 already complete with the same resolved config are skipped; a failing cell records its error and
-the others go on.
+the others go on. Several ``mtirl matrix`` invocations may share one output folder: each cell's
+run holds its folder's lock (:mod:`mtirl.lock`), so a cell another invocation is running is
+reported ``busy`` (running elsewhere) and left to it, and the invocations share out the cells.
 
 Matrix file (TOML)::
 
@@ -22,17 +24,23 @@ Matrix file (TOML)::
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import fcntl
 import json
 import multiprocessing as mp
 import os
 import tomllib
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mtirl.errors import ConfigError
+from mtirl.lock import RunLockedError
+
+STATUSES = ("complete", "skipped", "failed", "busy")
+"""What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder."""
 
 
 @dataclass(frozen=True)
@@ -128,7 +136,11 @@ def is_complete(path: Path, resolved: dict[str, Any]) -> bool:
 
 
 def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
-    """Run one cell (in a worker process); returns its outcome, never raises."""
+    """Run one cell (in a worker process); returns its outcome, never raises.
+
+    The outcome's ``status`` is one of :data:`STATUSES`. A ``busy`` cell is being written by
+    another process (another matrix invocation on this folder, or an ``mtirl run``): it is left
+    alone, its folder untouched, and the outcome's ``note`` says who holds it."""
     from mtirl.runner import execute, resolve, stored_config
 
     path = cell_dir(out, cell)
@@ -137,10 +149,15 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         spec = spec.with_label(cell.variant.name)
         if is_complete(path, spec.resolved()):
             return {"cell": cell.label, "status": "skipped"}
-        same = stored_config(path) == spec.resolved()
-        # an unfinished cell of the same config resumes from its checkpoint
-        summary = execute(spec, out, resume=same, force=not same)
+        stored = stored_config(path)
+        # An unfinished cell of the same config resumes from its checkpoint. A folder without a
+        # config also goes by resume: should another invocation write and finish this cell
+        # before execute takes the lock, execute then finds it done instead of running it again.
+        fresh_or_same = stored is None or stored == spec.resolved()
+        summary = execute(spec, out, resume=fresh_or_same, force=not fresh_or_same)
         return {"cell": cell.label, "status": "complete", "summary": summary}
+    except RunLockedError as exc:
+        return {"cell": cell.label, "status": "busy", "note": f"running elsewhere: {exc}"}
     except Exception as exc:  # a cell's failure must not stop the matrix
         path.mkdir(parents=True, exist_ok=True)
         message = f"{type(exc).__name__}: {exc}"
@@ -193,26 +210,84 @@ def default_jobs() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
 
 
+@contextlib.contextmanager
+def _index_lock(out: Path) -> Iterator[None]:
+    """Serialise the read-merge-write of matrix.json between invocations sharing `out`."""
+    fd = os.open(out / ".matrix.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the flock
+
+
+def _holder_alive(path: Path) -> bool:
+    """Whether the pid in `path`'s lock file is a live process. Read, never locked: taking the
+    lock to test it would make a process starting that cell at the same instant find it busy."""
+    from mtirl.lock import LOCK_NAME
+
+    try:
+        pid = int((path / LOCK_NAME).read_text().strip())
+    except (OSError, ValueError):
+        return False  # released locks are emptied
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _busy_entry(out: Path, cell: Cell, entry: dict[str, Any],
+                previous: dict[str, Any] | None) -> dict[str, Any]:
+    """The index entry of a cell this invocation found busy: what its folder shows now."""
+    path = cell_dir(out, cell)
+    try:
+        status = json.loads((path / "summary.json").read_text()).get("status")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        status = None
+    if status == "complete":  # the other process has finished it meanwhile
+        return {**entry, "status": "complete", "error": None}
+    if _holder_alive(path):
+        return {**entry, "status": "busy", "note": "running elsewhere"}
+    # the other process has let go without completing it: its own record says how it ended
+    if previous is not None and previous.get("status") not in (None, "busy", "unknown"):
+        return previous
+    return {**entry, "status": status or "unknown"}
+
+
 def write_index(out: Path, cells: list[Cell], results: list[dict[str, Any]]) -> None:
-    """``matrix.json``: every cell, its folder and its outcome (the report reads it)."""
+    """``matrix.json``: every cell, its folder and its outcome (the report reads it).
+
+    Entries of other cells (an earlier or a concurrent invocation's) are kept. A cell this
+    invocation found ``busy`` never overwrites another invocation's record of it: it is written
+    as the folder shows it now (complete, still ``busy`` with the note "running elsewhere", or the
+    other invocation's own entry once that has let go)."""
     by_label = {r["cell"]: r for r in results}
     index = [{"variant": c.variant.name, "algo": c.variant.algo, "suite": c.suite, "seed": c.seed,
               "overrides": dict(c.overrides), "dir": str(cell_dir(out, c).relative_to(out)),
               "status": by_label.get(c.label, {}).get("status", "unknown"),
               "error": by_label.get(c.label, {}).get("error")} for c in cells]
-    previous = {}
+    out.mkdir(parents=True, exist_ok=True)
     index_path = out / "matrix.json"
-    if index_path.exists():
-        try:
-            previous = {e["dir"]: e for e in json.loads(index_path.read_text())}
-        except (OSError, json.JSONDecodeError, KeyError, TypeError):
-            previous = {}
-    for e in index:
-        if e["status"] == "skipped":
-            e["status"] = "complete"
-        previous[e["dir"]] = e
-    index_path.write_text(json.dumps(list(previous.values()), indent=2) + "\n")
+    with _index_lock(out):
+        previous: dict[str, Any] = {}
+        if index_path.exists():
+            try:
+                previous = {e["dir"]: e for e in json.loads(index_path.read_text())}
+            except (OSError, json.JSONDecodeError, KeyError, TypeError):
+                previous = {}
+        for cell, e in zip(cells, index):
+            if e["status"] == "skipped":
+                e["status"] = "complete"
+            elif e["status"] == "busy":
+                e = _busy_entry(out, cell, e, previous.get(e["dir"]))
+            previous[e["dir"]] = e
+        tmp = index_path.with_name(f"matrix.json.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(list(previous.values()), indent=2) + "\n")
+        os.replace(tmp, index_path)  # a reader never sees half a file
 
 
-__all__ = ["Cell", "Variant", "cells_of", "load_matrix_file", "parse_seeds",
+__all__ = ["STATUSES", "Cell", "Variant", "cells_of", "load_matrix_file", "parse_seeds",
            "run_matrix", "write_index"]

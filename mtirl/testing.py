@@ -67,6 +67,38 @@ def _require(cond: bool, message: str) -> None:
         raise AssertionError(message)
 
 
+def _non_finite(metrics: Any) -> str:
+    """``"disc/loss=nan, gen/kl=inf"`` for the NaN or infinite numbers in `metrics`, else ``""``."""
+    if not isinstance(metrics, dict):
+        return ""
+    return ", ".join(f"{k}={v}" for k, v in metrics.items()
+                     if isinstance(v, int | float) and not isinstance(v, bool) and not math.isfinite(v))
+
+
+def _same_metrics(a: Any, b: Any) -> bool:
+    """Equality in which NaN equals NaN, so a NaN is never mistaken for non-determinism."""
+    if not (isinstance(a, dict) and isinstance(b, dict)) or a.keys() != b.keys():
+        return a == b
+    for k, x in a.items():
+        y = b[k]
+        both_nan = (isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y))
+        if not both_nan and x != y:
+            return False
+    return True
+
+
+def _compare_updates(a: Any, b: Any, differ: str) -> None:
+    """Require two updates' metrics to agree; a non-finite metric is reported as the cause."""
+    bad = _non_finite(a) or _non_finite(b)
+    _require(not bad, f"update returned non-finite metrics: {bad}")
+    _require(_same_metrics(a, b), differ)
+
+
+def _require_float32(dtype: Any, what: str) -> None:
+    _require(np.dtype(dtype) == np.float32,
+             f"{what} {np.dtype(dtype)}, expected float32 (mtirl requires float32 observations)")
+
+
 def _resolve(kind: str, obj: Any) -> Any:
     return registry.load(kind, obj) if isinstance(obj, str) else obj
 
@@ -91,6 +123,18 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
         return checks.finish(raise_on_failure)
     s: Suite = state["suite"]
     spec = s.spec
+    try:  # the runner draws rollouts from info["position"], so only a suite with a scene needs it
+        needs_position = s.scene() is not None
+    except Exception:  # reported by the scene check below
+        needs_position = False
+
+    def obs_space() -> str:
+        _require(isinstance(spec.observation_space, gym.spaces.Box),
+                 f"spec.observation_space is {type(spec.observation_space).__name__}, not a Box")
+        _require_float32(spec.observation_space.dtype, "spec.observation_space.dtype is")
+        return f"Box{spec.observation_space.shape}"
+
+    checks.run("spec.observation_space is a float32 Box", obs_space)
 
     def env_api() -> str:
         env = s.make_env(envs_per_task, seed)
@@ -109,13 +153,13 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
         obs, info = env.reset(seed=seed)
         _require(np.shape(obs) == (n, spec.obs_dim), f"reset obs shape {np.shape(obs)}, "
                  f"expected {(n, spec.obs_dim)}")
-        _require(np.asarray(obs).dtype == np.float32, f"obs dtype {np.asarray(obs).dtype}, expected float32")
-        for key, shape in (("success", (n,)), ("position", (n, 2))):
-            _require(key in info and np.shape(info[key]) == shape,
-                     f"info[{key!r}] must have shape {shape}")
+        _require_float32(np.asarray(obs).dtype, "reset obs dtype")
+        _info_keys(info, n, needs_position)
         actions = np.stack([env.single_action_space.sample() for _ in range(n)])
         obs2, r, term, trunc, info2 = env.step(actions)
         _require(np.shape(obs2) == (n, spec.obs_dim), f"step obs shape {np.shape(obs2)}")
+        _require_float32(np.asarray(obs2).dtype, "step obs dtype")
+        _info_keys(info2, n, needs_position)
         for label, arr in (("reward", r), ("terminated", term), ("truncated", trunc)):
             _require(np.shape(arr) == (n,), f"{label} shape {np.shape(arr)}, expected ({n},)")
         _require(np.asarray(term).dtype == bool and np.asarray(trunc).dtype == bool,
@@ -149,6 +193,32 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
 
     checks.run("every episode ends within the horizon, once", episodes_end)
 
+    def all_starts() -> str:
+        pinned = s.reset_options_all_starts()
+        if pinned is None:
+            return "not provided"
+        _require(isinstance(pinned, tuple) and len(pinned) == 2, "reset_options_all_starts must "
+                 f"return (envs_per_task, options) or None, got {type(pinned).__name__}")
+        k, options = pinned
+        _require(isinstance(k, int) and not isinstance(k, bool) and k >= 1,
+                 f"envs_per_task must be an int >= 1, got {k!r}")
+        _require(isinstance(options, dict), f"options must be a dict, got {type(options).__name__}")
+        env = s.make_env(k, 0)
+        n = k * spec.n_tasks
+        _require(env.num_envs == n, f"make_env({k}, 0) has num_envs {env.num_envs}, expected "
+                 f"{k} x {spec.n_tasks} tasks = {n}")
+        # the runner resets with its own seed; pinned starts must not depend on it
+        first, _ = env.reset(seed=seed, options=options)
+        second, _ = env.reset(seed=seed + 1, options=options)
+        env.close()
+        _require(np.shape(first) == (n, spec.obs_dim),
+                 f"reset(options=...) obs shape {np.shape(first)}, expected {(n, spec.obs_dim)}")
+        _require(np.array_equal(first, second),
+                 "two resets with the all-starts options gave different observations")
+        return f"{k} starts per task"
+
+    checks.run("reset_options_all_starts pins every start, the same each reset", all_starts)
+
     def expert() -> str:
         env = s.make_env(max(envs_per_task, 10), seed)
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
@@ -177,6 +247,17 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
 
     checks.run("scene and value map agree with the spec", extras)
     return checks.finish(raise_on_failure)
+
+
+def _info_keys(info: Any, n: int, needs_position: bool) -> None:
+    _require(isinstance(info, dict), f"info must be a dict, got {type(info).__name__}")
+    _require("success" in info and np.shape(info["success"]) == (n,),
+             f"info['success'] must have shape ({n},)")
+    if needs_position:
+        _require("position" in info, "info['position'] is required when scene() is not None")
+    if "position" in info:
+        _require(np.shape(info["position"]) == (n, 2),
+                 f"info['position'] has shape {np.shape(info['position'])}, expected ({n}, 2)")
 
 
 def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | str = "grid2",
@@ -218,14 +299,16 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
     algo: Algorithm = state["algo"]
 
     def updates() -> str:
-        for _ in range(iterations):
+        for i in range(iterations):
             m = algo.update(demos, rollouts(algo, seed))
             _require(isinstance(m, dict) and m, "update must return a non-empty dict")
             for k, v in m.items():
                 _require(isinstance(k, str) and ("/" in k or k == "beta"),
                          f"metric {k!r} is not named group/name")
-                _require(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v),
-                         f"metric {k} = {v!r} is not a finite number")
+                _require(isinstance(v, int | float) and not isinstance(v, bool),
+                         f"metric {k} = {v!r} is not a number")
+            bad = _non_finite(m)
+            _require(not bad, f"update {i + 1} of {iterations} returned non-finite metrics: {bad}")
         _require(any(k.endswith("loss") for k in m), "no metric named .../loss is reported")
         return f"{len(m)} metrics"
 
@@ -243,19 +326,27 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
             _require(all(env.single_action_space.contains(x) for x in
                          (a.numpy().astype(env.single_action_space.dtype))),
                      f"actions {a.tolist()[:4]}... are outside the action space")
+        next_obs, _, term, trunc, _ = env.step(a.numpy().astype(env.single_action_space.dtype))
+        env.close()
+        next_obs = torch.as_tensor(np.asarray(next_obs))
+        done = torch.as_tensor(np.asarray(term) | np.asarray(trunc))
         if algo.learns_reward:
-            r = algo.reward(obs, a, ctx, torch.zeros(len(obs), dtype=torch.bool))
+            r = algo.reward(obs, a, next_obs, done, ctx)
             _require(r.shape == (len(obs),) and torch.isfinite(r).all(),
                      f"reward must be finite with shape ({len(obs)},), got {tuple(r.shape)}")
+        if algo.has_value:
+            v = algo.value(obs, ctx)
+            _require(v.shape == (len(obs),) and torch.isfinite(v).all(),
+                     f"value must be finite with shape ({len(obs)},), got {tuple(v.shape)}")
         return ""
 
-    checks.run("policy acts inside the action space; reward is finite", acting)
+    checks.run("policy acts inside the action space; reward and value are finite", acting)
 
     def seeding() -> str:
         a, b = build(seed + 3), build(seed + 3)
         batch = rollouts(a, seed + 4)
-        _require(a.update(demos, batch) == b.update(demos, batch),
-                 "two instances built with the same seed gave different metrics")
+        _compare_updates(a.update(demos, batch), b.update(demos, batch),
+                         "two instances built with the same seed gave different metrics")
         return ""
 
     checks.run("construction with the same seed is deterministic", seeding)
@@ -267,8 +358,8 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
         buf.seek(0)
         other = build(seed + 11)
         other.load_state_dict(torch.load(buf, weights_only=True))
-        _require(algo.update(demos, batch) == other.update(demos, batch),
-                 "after load_state_dict the copy's next update differs from the original's")
+        _compare_updates(algo.update(demos, batch), other.update(demos, batch),
+                         "after load_state_dict the copy's next update differs from the original's")
         return ""
 
     checks.run("state_dict survives torch.save/torch.load(weights_only=True) and continues "

@@ -32,14 +32,14 @@ class GAILGP(AdversarialImitation):
     Config = GAILGPConfig
     disc_uses_context = True
 
-    def __init__(self, ctx, config: GAILGPConfig | None = None) -> None:
-        super().__init__(ctx, config or GAILGPConfig(), ctx_dim=ctx.spec.n_tasks)
-        self.gp_rng = torch.Generator().manual_seed(ctx.seed + 31337)
+    def __init__(self, setup, config: GAILGPConfig | None = None) -> None:
+        super().__init__(setup, config or GAILGPConfig(), setup.spec.n_tasks)  # c = task one-hot
+        self.gp_rng = torch.Generator().manual_seed(setup.seed + 31337)
 
     def logit(self, f, steps, log_pi):
         return f
 
-    def pseudo_reward(self, f, steps, log_pi, beta):
+    def pseudo_reward(self, f, steps, log_pi):
         return gail_reward(f)  # -log(1 - D)
 
     def disc_penalty(self, expert, generated):

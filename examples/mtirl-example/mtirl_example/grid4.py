@@ -3,12 +3,16 @@
 Observation: a one-hot of the 81 cells. Actions 0 = +x, 1 = +y, 2 = -x, 3 = -y; blocked moves
 stay put. Horizon 20. True reward: -1 per step taken. Expert: BFS shortest paths, ties broken
 with the caller's generator.
+
+Each task is also a single gymnasium environment, ``mtirl/Grid4BottomLeft-v0`` and so on; from a
+fresh interpreter name the module too: ``gymnasium.make("mtirl_example.grid4:mtirl/Grid4TopRight-v0")``.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -16,7 +20,7 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from mtirl.plugin import Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, param
+from mtirl.plugin import Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, param, register_task_envs
 
 N = 9
 BLOCK = [(x, y) for x in (3, 4, 5) for y in (3, 4, 5)]
@@ -60,10 +64,18 @@ DIST = np.stack([bfs(g) for g in GOALS])
 CELLS = np.argwhere(FREE)
 
 
+def start_cells(task: int) -> np.ndarray:
+    """Every free cell except the task's goal: int [71, 2]."""
+    return CELLS[~(CELLS == np.array(GOALS[task])).all(-1)]
+
+
 class Grid4Env(VectorEnv):
+    """All slots stepped at once; ``reset(options={"start_cells": int [num_envs, 2]})`` pins the
+    starts."""
+
     metadata = {"autoreset_mode": AutoresetMode.DISABLED}
 
-    def __init__(self, task_ids: np.ndarray, horizon: int, seed: int) -> None:
+    def __init__(self, task_ids: np.ndarray, horizon: int, seed: int | None) -> None:
         self.task_ids = np.asarray(task_ids, dtype=np.int64)
         self.num_envs = len(self.task_ids)
         self.horizon = horizon
@@ -77,13 +89,19 @@ class Grid4Env(VectorEnv):
     def reset(self, *, seed=None, options=None):
         if seed is not None:
             self.rng = np.random.default_rng(seed)
-        self.pos = np.empty((self.num_envs, 2), dtype=np.int64)
-        for i, g in enumerate(self.goals):
-            starts = CELLS[~(CELLS == g).all(-1)]
-            self.pos[i] = starts[self.rng.integers(len(starts))]
+        if options and "start_cells" in options:
+            cells = np.asarray(options["start_cells"], dtype=np.int64)
+            if cells.shape != (self.num_envs, 2):
+                raise ValueError(f"start_cells has shape {cells.shape}, expected ({self.num_envs}, 2)")
+            self.pos = cells.copy()
+        else:
+            self.pos = np.empty((self.num_envs, 2), dtype=np.int64)
+            for i, task in enumerate(self.task_ids):
+                starts = start_cells(task)
+                self.pos[i] = starts[self.rng.integers(len(starts))]
         self.t = np.zeros(self.num_envs, dtype=np.int64)
         self.active = np.ones(self.num_envs, dtype=bool)
-        self.reached = np.zeros(self.num_envs, dtype=bool)
+        self.reached = (self.pos == self.goals).all(-1)
         return onehot(self.pos), self._info()
 
     def step(self, actions):
@@ -99,6 +117,32 @@ class Grid4Env(VectorEnv):
 
     def _info(self):
         return {"success": self.reached.copy(), "position": self.pos.astype(np.float32)}
+
+
+class Grid4TaskEnv(gym.Env):
+    """One task of grid4 as a single gymnasium environment."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, task: int = 0, horizon: int = 20) -> None:
+        self._vec = Grid4Env(np.array([task]), horizon, None)
+        self.observation_space = self._vec.single_observation_space
+        self.action_space = self._vec.single_action_space
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        if seed is None and not hasattr(self, "_seeded"):  # draw the first starts from np_random
+            seed = int(self.np_random.integers(2**31))
+        self._seeded = True
+        obs, info = self._vec.reset(seed=seed, options=options)
+        return obs[0], {k: v[0] for k, v in info.items()}
+
+    def step(self, action):
+        obs, r, term, trunc, info = self._vec.step(np.array([action]))
+        return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), {k: v[0] for k, v in info.items()}
+
+
+GYMNASIUM_IDS = register_task_envs("Grid4", TASKS, Grid4TaskEnv)
 
 
 class BFSExpert:
@@ -147,3 +191,7 @@ class Grid4(Suite):
         ys, xs = np.meshgrid(np.arange(N - 1, -1, -1), np.arange(N), indexing="ij")
         cells = np.stack([xs.ravel(), ys.ravel()], -1)
         return ValueMapSpec(obs=onehot(cells), mask=FREE[xs, ys])
+
+    def reset_options_all_starts(self) -> tuple[int, dict[str, Any]]:
+        starts = [start_cells(t) for t in range(len(TASKS))]
+        return len(starts[0]), {"start_cells": np.concatenate(starts)}
