@@ -85,10 +85,10 @@ def profile(iterations: int) -> list[dict[str, Any]]:
         ("  of which mj_step (MuJoCo itself)",
          sum(v[2] for (_, _, n), v in stats.items() if "mj_step" in n)),
         ("learning: algorithm update (discriminator, rewards, value, TRPO)",
-         cumulative("imitation.py", "update")),
+         cumulative("adversarial_base.py", "update")),
         ("  of which the generator (value regression, TRPO)", cumulative("learner.py", "update")),
         ("policy actions during collection", cumulative("policies.py", "act")),
-        ("evaluation (greedy and sampled episodes, distances)", cumulative("runner.py", "evaluate")),
+        ("evaluation (greedy and sampled episodes, distances)", cumulative("evaluation.py", "evaluate")),
         ("rendered episodes", cumulative("reacher2.py", "render")),
     ]
     return [{"phase": name, "seconds": sec, "share": sec / total} for name, sec in rows] + [

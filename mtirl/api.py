@@ -390,9 +390,9 @@ class Suite(abc.ABC):
         overriding it."""
         return None
 
-    def evaluators(self, run: Any) -> list[Any]:
+    def evaluators(self, setup: Any) -> list[Any]:
         """Further :class:`mtirl.evaluation.Evaluator` objects for this suite's runs, appended
-        after the built-in ones; `run` is the :class:`mtirl.evaluation.EvalSetup`."""
+        after the built-in ones; `setup` is the run's :class:`mtirl.evaluation.EvalSetup`."""
         return []
 
 
@@ -460,9 +460,10 @@ class Algorithm(abc.ABC):
         """V(s, c) [B] for value maps (methods with ``has_value = True``)."""
         raise NotImplementedError(f"{type(self).__name__} has no value function")
 
-    def evaluators(self, run: Any) -> list[Any]:
+    def evaluators(self, setup: Any) -> list[Any]:
         """Further :class:`mtirl.evaluation.Evaluator` objects for this algorithm's runs,
-        appended after the built-in and the suite's ones."""
+        appended after the built-in and the suite's ones (`setup`: the run's
+        :class:`mtirl.evaluation.EvalSetup`)."""
         return []
 
     @abc.abstractmethod

@@ -73,7 +73,8 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
         row = state == _ROW_DUE
         absb = state == _ABSORBING
         acting = running | row
-        obs_buf[t] = torch.where(acting.unsqueeze(-1), cur, 0.0)
+        # (a slot the environment truncated keeps the real next state written below)
+        obs_buf[t] = torch.where(acting.unsqueeze(-1), cur, obs_buf[t])
         absorbing[t] = absb
         valid[t] = acting | absb
         actions = policy.act(cur, context, deterministic=deterministic, generator=generator)

@@ -27,7 +27,7 @@ import torch
 
 from mtirl import registry
 from mtirl.api import Algorithm, AlgorithmContext, Suite, SuiteSpec, Trajectories
-from mtirl.config import apply_overrides, param, to_dict
+from mtirl.config import apply_overrides, build_config, param, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
@@ -120,18 +120,9 @@ def resolve_suite(suite: str, run_overrides: Mapping[str, str],
     run_cfg = apply_overrides(run_base, run_overrides, what="run", prefix="run.")
     for name in run_cfg.sinks:
         registry.load_sink(name)  # unknown or broken sinks are refused now, not mid-run
-    suite_cfg = _build_config(suite_cls.Config, suite_overrides, what=f"suite {suite!r}",
+    suite_cfg = build_config(suite_cls.Config, suite_overrides, what=f"suite {suite!r}",
                               prefix="suite.")
     return suite_cls, run_cfg, suite_cfg
-
-
-def _build_config(cls: type, overrides: Mapping[str, str], *, what: str, prefix: str = "") -> Any:
-    from mtirl import config as config_module
-
-    build = getattr(config_module, "build_config", None)
-    if build is not None:
-        return build(cls, overrides, what=what, prefix=prefix)
-    return apply_overrides(cls(), overrides, what=what, prefix=prefix)
 
 
 def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
@@ -145,7 +136,7 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
     if iterations is not None:
         groups["run"]["iterations"] = str(iterations)
     _, run_cfg, suite_cfg = resolve_suite(suite, groups["run"], groups["suite"])
-    algo_cfg = _build_config(algo_cls.Config, groups["algo"], what=f"algorithm {algo!r}")
+    algo_cfg = build_config(algo_cls.Config, groups["algo"], what=f"algorithm {algo!r}")
     return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
 
 
@@ -410,8 +401,9 @@ class Training:
             config=run_spec.resolved(), resumed=resumed, segment=self.state.segments,
             recording_id=self.state.recording_id)
         sinks: list[Sink] = [JsonLinesSink(setup)]
-        for name in self.run_cfg.sinks:
-            sinks.append(registry.load_sink(name)(setup))
+        for name in dict.fromkeys(self.run_cfg.sinks):  # in order, each once
+            if name != "jsonl":  # always on, first
+                sinks.append(registry.load_sink(name)(setup))
         return FanOut(sinks)
 
     def collect(self, it: int) -> Trajectories | None:

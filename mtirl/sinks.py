@@ -12,7 +12,8 @@ A sink class is built as ``Sink(setup: SinkSetup)`` and receives, in this order 
 the media calls of the evaluators (:meth:`Sink.rollouts`, :meth:`Sink.value_maps`,
 :meth:`Sink.frames`), then :meth:`Sink.metrics` with the iteration's row and :meth:`Sink.timing`
 with its wall-clock times; :meth:`Sink.close` once at the end (also after a failure). Every
-method but ``close`` has a do-nothing default, so a sink overrides only what it stores.
+method has a do-nothing default, so a sink overrides only what it stores. ``jsonl`` is always
+on; naming it in ``run.sinks`` changes nothing.
 """
 
 from __future__ import annotations

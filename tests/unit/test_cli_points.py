@@ -113,6 +113,20 @@ def test_describe_prints_required_field_and_exits_0(required_plugin):
     assert "Traceback" not in result.output
 
 
+def test_run_with_a_required_field_needs_it_and_takes_it_from_set(required_plugin, tmp_path):
+    from mtirl.runner import resolve
+
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["run", "--algo", "needs-lr", "--out", str(out)],
+                           terminal_width=300)
+    assert result.exit_code == 2
+    assert result.output.strip() == ("error: algorithm 'needs-lr' needs a value for 'lr' "
+                                     "(no default): pass --set lr=...")
+    assert not out.exists()
+    spec = resolve("needs-lr", "grid2", 0, {"lr": "0.01"})
+    assert spec.algo_config.lr == 0.01 and spec.algo_config.steps == 5
+
+
 # --- 5. demonstration files: user files are never to be deleted -------------------------------
 
 def test_user_demo_file_that_is_a_directory_gets_one_line_without_deletion_advice(tmp_path):

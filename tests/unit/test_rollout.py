@@ -47,3 +47,31 @@ def test_none_mode_ends_at_the_goal():
     assert b.done[:, 0].tolist() == [False, True, False, False, False]
     # the unfinished episode bootstraps from its final state
     assert not b.done[:, 1].any() and torch.allclose(b.obs[5, 1], torch.tensor([0.0, 0.3]))
+
+
+def test_truncation_keeps_the_real_next_state_and_flat_pairs_it():
+    # the environment's own limit (2 steps) is shorter than the padding horizon (5)
+    env = GridVectorEnv(np.zeros(1), horizon=2)
+    b = collect(env, Fixed(2), torch.eye(2)[[0]], horizon=5, terminal="absorbing",
+                deterministic=True, generator=None, options={"start_cells": np.array([(3, 3)])})
+    cell = b.obs[:, 0].numpy()  # (x, y) / 10 observations
+    assert b.length.tolist() == [2] and b.valid[:, 0].tolist() == [True, True, False, False, False]
+    assert not b.done.any()  # truncated, not done: bootstrapped from obs[2]
+    np.testing.assert_allclose(cell[2], [0.1, 0.3])  # (1, 3), the state after two moves left
+    steps = b.flat()
+    assert len(steps) == 2
+    np.testing.assert_allclose(steps.next_obs.numpy(), [[0.2, 0.3], [0.1, 0.3]])
+    assert not steps.done.any() and not steps.next_absorbing.any()
+
+
+def test_flat_gives_each_step_its_transition_in_every_terminal_mode():
+    for mode, n, last_done in (("absorbing", 10, False), ("goal_row", 8, True), ("none", 7, True)):
+        b = run(mode)
+        s = b.flat()
+        assert len(s) == n == int(b.valid.sum())
+        # time-major: step (t, i) is followed in its episode by (t + 1, i)
+        t, i = torch.nonzero(b.valid, as_tuple=True)
+        assert torch.equal(s.next_obs, b.obs[t + 1, i]) and torch.equal(s.done, b.done[t, i])
+        assert torch.equal(s.next_absorbing, b.absorbing[t + 1, i])
+        slot0 = i == 0
+        assert bool(s.done[slot0][-1]) == last_done
