@@ -141,15 +141,15 @@ def run(
     from mtirl.runner import Interrupted, execute, resolve, run_dir
 
     try:
-        spec = resolve(algo, suite, seed, parse_set_options(set_ or []), iterations)
-        path = run_dir(out, spec)
-        names = [t.name for t in registry.load_suite(suite)(spec.suite_config).spec.tasks]
+        run_spec = resolve(algo, suite, seed, parse_set_options(set_ or []), iterations)
+        path = run_dir(out, run_spec)
+        names = [t.name for t in registry.load_suite(suite)(run_spec.suite_config).spec.tasks]
     except MtirlError as exc:
         raise _fail(exc) from None
 
     if force and resume:
         raise _fail(MtirlError("--force and --resume exclude each other"))
-    trials, total = spec.run.eval_trials, spec.run.iterations
+    trials, total = run_spec.run.eval_trials, run_spec.run.iterations
     latest: dict[str, Any] = {}
 
     def scores() -> str:
@@ -181,7 +181,7 @@ def run(
                 console.file.flush()
 
         try:
-            summary = execute(spec, out, force=force, resume=resume, progress=on_iteration)
+            summary = execute(run_spec, out, force=force, resume=resume, progress=on_iteration)
         except MtirlError as exc:
             raise _fail(exc) from None
         except FloatingPointError as exc:

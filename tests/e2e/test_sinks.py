@@ -116,3 +116,10 @@ def test_a_suite_without_positions_trains_evaluates_and_records(plugins, tmp_pat
     assert "/train/disc/loss" in entities and "/eval/top_right/success" in entities
     assert not any(e.startswith(("/rollouts", "/value")) for e in entities)
     assert np.isfinite([r["disc/loss"] for r in rows]).all()
+    # the summary says whether the final evaluation is at the bar, as the last row shows it
+    last = rows[-1]
+    assert summary["final_at_bar"] == all(last[f"eval/{t}/success"] >= summary["success_bar"]
+                                          for t in ("bottom_left", "top_right"))
+    easy = execute(resolve("sgail", "grid2-noscene", 0, TINY | {"run.success_bar": "0"},
+                           iterations=1), tmp_path / "easy")
+    assert easy["final_at_bar"] is True
