@@ -321,6 +321,82 @@ class ValueMapSpec:
     """bool [H, W]: cells that are real states (obstacles are False)."""
 
 
+@dataclass(frozen=True)
+class TabularMDP:
+    """A suite's finite MDP, exactly: what exact algorithms (MCE-IRL, value iteration) and exact
+    reward measures (EPIC) need, and nothing they would have to sample.
+
+    States are the suite's real states followed by its absorbing state (the last index), in
+    which every episode that ended at a terminal state continues, as in ``absorbing`` mode.
+    Dynamics are per task, because where an episode ends depends on the task: under task k, a
+    step that ends the episode (reaching the goal) leads to the absorbing state, which leads to
+    itself. The true reward is the suite's own per-step reward, 0 in the absorbing state.
+
+    Fields (K = tasks, S = states with the absorbing one, A = actions, d = observation size):
+        obs: float32 [S, d], the observation of each state (zeros for the absorbing state).
+        absorbing: bool [S], True for the absorbing state only.
+        next_state: int64 [K, S, A], the successor of each state and action under each task.
+        reward: float32 [K, S, A], the true reward of each step under each task.
+        success: bool [K, S, A], the step achieves task k (the episode succeeds by it).
+        start: float64 [K, S], each task's start distribution (rows sum to 1).
+    """
+
+    obs: np.ndarray
+    absorbing: np.ndarray
+    next_state: np.ndarray
+    reward: np.ndarray
+    success: np.ndarray
+    start: np.ndarray
+
+    def __post_init__(self) -> None:
+        s, d = np.shape(self.obs)
+        k, s2, a = np.shape(self.next_state)
+        want = {"absorbing": (s,), "next_state": (k, s, a), "reward": (k, s, a),
+                "success": (k, s, a), "start": (k, s)}
+        for name, shape in want.items():
+            got = np.shape(getattr(self, name))
+            if got != shape:
+                raise BatchShapeError(f"TabularMDP.{name} has shape {got}, expected {shape} "
+                                      f"(obs is [{s}, {d}], next_state [{k}, {s2}, {a}])")
+        if not self.absorbing[-1] or self.absorbing[:-1].any():
+            raise BatchShapeError("TabularMDP: the absorbing state must be the last, and only it")
+        if (np.asarray(self.next_state) < 0).any() or (np.asarray(self.next_state) >= s).any():
+            raise BatchShapeError(f"TabularMDP.next_state holds indices outside 0..{s - 1}")
+        if not np.allclose(np.sum(self.start, -1), 1.0):
+            raise BatchShapeError("TabularMDP.start rows must sum to 1")
+
+    @property
+    def n_tasks(self) -> int:
+        return int(np.shape(self.next_state)[0])
+
+    @property
+    def n_states(self) -> int:
+        return int(np.shape(self.obs)[0])
+
+    @property
+    def n_actions(self) -> int:
+        return int(np.shape(self.next_state)[2])
+
+    def index(self, obs: np.ndarray, absorbing: np.ndarray | None = None) -> np.ndarray:
+        """State indices [B] of observations [B, d] (absorbing flags [B] take precedence);
+        an observation that is no state of the table is an error."""
+        lookup = self.__dict__.get("_lookup")
+        if lookup is None:
+            lookup = {row.tobytes(): i for i, row in enumerate(np.asarray(self.obs[:-1],
+                                                                          dtype=np.float32))}
+            object.__setattr__(self, "_lookup", lookup)
+        obs = np.asarray(obs, dtype=np.float32)
+        out = np.empty(len(obs), dtype=np.int64)
+        for i, row in enumerate(obs):
+            if absorbing is not None and absorbing[i]:
+                out[i] = self.n_states - 1
+            elif (j := lookup.get(row.tobytes())) is not None:
+                out[i] = j
+            else:
+                raise KeyError(f"observation {i} is not a state of this table")
+        return out
+
+
 class Suite(abc.ABC):
     """A family of tasks sharing observation and action spaces.
 
@@ -395,6 +471,15 @@ class Suite(abc.ABC):
         after the built-in ones; `setup` is the run's :class:`mtirl.evaluation.EvalSetup`."""
         return []
 
+    def tabular(self) -> TabularMDP | None:
+        """The suite's finite MDP with its true rewards, or None (continuous suites)."""
+        return None
+
+    def transfer_variants(self) -> dict[str, Suite]:
+        """Suites with the same tasks and observations but dynamics the demonstrator never saw
+        (name -> suite), on which the learned reward is tested; none by default."""
+        return {}
+
 
 @dataclass(frozen=True)
 class AlgorithmContext:
@@ -403,6 +488,8 @@ class AlgorithmContext:
     spec: SuiteSpec
     seed: int
     total_iterations: int
+    tabular: TabularMDP | None = None
+    """The suite's finite MDP where it has one (:meth:`Suite.tabular`), for exact methods."""
 
 
 class Algorithm(abc.ABC):

@@ -365,7 +365,8 @@ class Training:
         run, seed = self.run_cfg, run_spec.seed
         torch.set_num_threads(run.threads)
         algo_cls = registry.load_algorithm(run_spec.algo)
-        self.algo: Algorithm = algo_cls(AlgorithmContext(suite.spec, seed, run.iterations),
+        self.algo: Algorithm = algo_cls(AlgorithmContext(suite.spec, seed, run.iterations,
+                                                         tabular=suite.tabular()),
                                         run_spec.algo_config)
         self.collect_gen = torch.Generator().manual_seed(seed)
         self.eval_gen = torch.Generator().manual_seed(seed + 1)  # sampled evaluation actions

@@ -276,7 +276,7 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
         _require(hasattr(cls, "Config") and dataclasses.is_dataclass(cls.Config),
                  "Algorithm.Config must be a dataclass")
         _require(cls.Config.__dataclass_params__.frozen, "Config must be frozen")
-        return cls(AlgorithmContext(spec, s, iterations + 2), cls.Config())
+        return cls(AlgorithmContext(spec, s, iterations + 2, tabular=suite_obj.tabular()), cls.Config())
 
     def rollouts(algo: Algorithm, s: int) -> Trajectories | None:
         if not algo.uses_rollouts:

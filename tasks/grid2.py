@@ -20,6 +20,7 @@ episode's return is minus its shortest-path length.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -30,7 +31,16 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, register_task_envs
+from mtirl.api import (
+    Policy,
+    Scene,
+    Suite,
+    SuiteSpec,
+    TabularMDP,
+    TaskSpec,
+    ValueMapSpec,
+    register_task_envs,
+)
 from mtirl.config import param
 
 SIZE = 11
@@ -40,17 +50,35 @@ GOALS = ((0, 0), (10, 10))
 TASKS = (TaskSpec("bottom_left", 0, (220, 50, 47)), TaskSpec("top_right", 1, (38, 139, 210)))
 MOVES = np.array([(1, 0), (0, 1), (-1, 0), (0, -1)], dtype=np.int64)
 
-FREE = np.ones((SIZE, SIZE), dtype=bool)  # indexed [x, y]
-for _x, _y in PUDDLES:
-    FREE[_x, _y] = False
+LAYOUTS = {
+    "plus": PUDDLES,
+    # every wall moved: the vertical ones to x = 3 (bottom) and x = 7 (top), the horizontal ones
+    # to y = 7 (left) and y = 3 (right); goals unchanged, every free cell still within 20 steps
+    "shifted": ((3, 0), (3, 1), (3, 2), (7, 8), (7, 9), (7, 10),
+                (0, 7), (1, 7), (2, 7), (8, 3), (9, 3), (10, 3)),
+}
+"""Puddle layouts: ``plus`` is the paper's; ``shifted`` is a grid the demonstrator never saw, on
+which learned rewards are tested (``suite.layout=shifted`` trains there too)."""
+Layout = Literal["plus", "shifted"]
 
 
-def move(pos: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def free_mask(layout: str = "plus") -> np.ndarray:
+    """bool [x, y]: cells that are not puddles."""
+    free = np.ones((SIZE, SIZE), dtype=bool)
+    for x, y in LAYOUTS[layout]:
+        free[x, y] = False
+    return free
+
+
+FREE = free_mask("plus")  # indexed [x, y]
+
+
+def move(pos: np.ndarray, actions: np.ndarray, free: np.ndarray = FREE) -> np.ndarray:
     """Deterministic moves for int positions [N, 2]; blocked moves stay put."""
     new = pos + MOVES[actions]
     inside = ((new >= 0) & (new < SIZE)).all(-1)
     clipped = np.clip(new, 0, SIZE - 1)
-    ok = inside & FREE[clipped[:, 0], clipped[:, 1]]
+    ok = inside & free[clipped[:, 0], clipped[:, 1]]
     return np.where(ok[:, None], new, pos)
 
 
@@ -80,15 +108,16 @@ def to_cells(obs: np.ndarray) -> np.ndarray:
     return np.stack([idx // SIZE, idx % SIZE], -1).astype(np.int64)
 
 
-def distances(goal: tuple[int, int]) -> np.ndarray:
+def distances(goal: tuple[int, int], layout: str = "plus") -> np.ndarray:
     """Shortest-path length from every cell to `goal` by BFS ([x, y]; -1 for puddles)."""
+    free = free_mask(layout)
     dist = np.full((SIZE, SIZE), -1, dtype=np.int64)
     dist[goal] = 0
     queue = deque([goal])
     while queue:
         cell = queue.popleft()
         for a in range(4):
-            (nx, ny), = move(np.array([cell]), np.array([a]))
+            (nx, ny), = move(np.array([cell]), np.array([a]), free)
             if dist[nx, ny] < 0:
                 dist[nx, ny] = dist[cell] + 1
                 queue.append((int(nx), int(ny)))
@@ -99,34 +128,47 @@ DIST = np.stack([distances(g) for g in GOALS])  # [task, x, y]
 FREE_CELLS = np.argwhere(FREE)  # [109, 2]
 
 
-def start_cells(task: int) -> np.ndarray:
+def start_cells(task: int, layout: str = "plus") -> np.ndarray:
     """Every free cell except the task's goal: [108, 2]."""
-    keep = ~(FREE_CELLS == np.array(GOALS[task])).all(-1)
-    return FREE_CELLS[keep]
+    free_cells = np.argwhere(free_mask(layout))
+    keep = ~(free_cells == np.array(GOALS[task])).all(-1)
+    return free_cells[keep]
 
 
-@dataclass(frozen=True)
-class Tabular:
-    """The grid as a finite MDP, for value maps and reward metrics."""
+def tabular(encoding: Encoding = "onehot", layout: str = "plus") -> tuple[TabularMDP, np.ndarray]:
+    """The grid as a finite MDP per task (:class:`mtirl.api.TabularMDP`), and the (x, y) of each
+    real state [S - 1, 2] (the free cells, row-major in x).
 
-    cells: np.ndarray
-    """int [S, 2] the (x, y) of each state index (free cells only)."""
-    obs: np.ndarray
-    """float32 [S, 2] each state's observation."""
-    next_state: np.ndarray
-    """int [S, A] state index after each action."""
-    goal_state: np.ndarray
-    """int [n_tasks] state index of each task's goal."""
-
-
-def tabular(encoding: Encoding = "xy") -> Tabular:
-    index = {tuple(c): i for i, c in enumerate(FREE_CELLS)}
-    nxt = np.zeros((len(FREE_CELLS), 4), dtype=np.int64)
+    Under task k a step into goal k ends the episode: it leads to the absorbing state, costs -1
+    like every step, and succeeds. Steps from the other goal are ordinary moves. Starts are
+    uniform over the free cells other than the task's goal.
+    """
+    free = free_mask(layout)
+    cells = np.argwhere(free)
+    n = len(cells)
+    index = {tuple(c): i for i, c in enumerate(cells)}
+    moved = np.zeros((n, 4), dtype=np.int64)
     for a in range(4):
-        moved = move(FREE_CELLS, np.full(len(FREE_CELLS), a))
-        nxt[:, a] = [index[tuple(c)] for c in moved]
-    return Tabular(FREE_CELLS.copy(), to_obs(FREE_CELLS, encoding), nxt,
-                   np.array([index[g] for g in GOALS]))
+        moved[:, a] = [index[tuple(c)] for c in move(cells, np.full(n, a), free)]
+    absorbing_state = n
+    k = len(GOALS)
+    next_state = np.full((k, n + 1, 4), absorbing_state, dtype=np.int64)
+    success = np.zeros((k, n + 1, 4), dtype=bool)
+    reward = np.zeros((k, n + 1, 4), dtype=np.float32)
+    start = np.zeros((k, n + 1))
+    for task, goal in enumerate(GOALS):
+        into_goal = moved == index[goal]
+        next_state[task, :n] = np.where(into_goal, absorbing_state, moved)
+        success[task, :n] = into_goal
+        reward[task, :n] = -1.0
+        start[task, :n] = 1.0
+        start[task, index[goal]] = 0.0
+        start[task] /= start[task].sum()
+    obs = np.concatenate([to_obs(cells, encoding), np.zeros((1, obs_dim(encoding)), np.float32)])
+    absorbing = np.zeros(n + 1, dtype=bool)
+    absorbing[-1] = True
+    return TabularMDP(obs=obs, absorbing=absorbing, next_state=next_state, reward=reward,
+                      success=success, start=start), cells
 
 
 class GridVectorEnv(VectorEnv):
@@ -140,8 +182,10 @@ class GridVectorEnv(VectorEnv):
     metadata = {"autoreset_mode": AutoresetMode.DISABLED}
 
     def __init__(self, task_ids: np.ndarray, horizon: int, seed: int | None = None,
-                 encoding: Encoding = "xy") -> None:
+                 encoding: Encoding = "xy", layout: Layout = "plus") -> None:
         self.encoding = encoding
+        self.layout = layout
+        self.free = free_mask(layout)
         self.task_ids = np.asarray(task_ids, dtype=np.int64)
         self.num_envs = len(self.task_ids)
         self.horizon = horizon
@@ -151,7 +195,7 @@ class GridVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.goals = np.array(GOALS, dtype=np.int64)[self.task_ids]
         self._rng = np.random.default_rng(seed)
-        self._starts = [start_cells(t) for t in range(len(GOALS))]
+        self._starts = [start_cells(t, layout) for t in range(len(GOALS))]
         self.pos = np.zeros((self.num_envs, 2), dtype=np.int64)
         self.t = np.zeros(self.num_envs, dtype=np.int64)
         self.active = np.zeros(self.num_envs, dtype=bool)
@@ -178,7 +222,7 @@ class GridVectorEnv(VectorEnv):
     def step(self, actions):
         actions = np.asarray(actions, dtype=np.int64)
         act = self.active.copy()
-        self.pos[act] = move(self.pos[act], actions[act])
+        self.pos[act] = move(self.pos[act], actions[act], self.free)
         self.t[act] += 1
         reached = act & (self.pos == self.goals).all(-1)
         self.reached |= reached
@@ -198,8 +242,9 @@ class GridEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, task: int = 0, horizon: int = 25, encoding: Encoding = "onehot") -> None:
-        self._vec = GridVectorEnv(np.array([task]), horizon, encoding=encoding)
+    def __init__(self, task: int = 0, horizon: int = 25, encoding: Encoding = "onehot",
+                 layout: Layout = "plus") -> None:
+        self._vec = GridVectorEnv(np.array([task]), horizon, encoding=encoding, layout=layout)
         self.observation_space = self._vec.single_observation_space
         self.action_space = self._vec.single_action_space
 
@@ -222,13 +267,14 @@ GYMNASIUM_IDS = register_task_envs("Grid2", TASKS, GridEnv)
 class BFSExpert:
     """Shortest paths by BFS; among equally short moves, one is drawn with the caller's RNG."""
 
-    def __init__(self) -> None:
+    def __init__(self, layout: Layout = "plus") -> None:
         self._optimal = np.zeros((len(GOALS), SIZE, SIZE, 4), dtype=bool)
         cells = np.argwhere(np.ones((SIZE, SIZE), dtype=bool))
+        free = free_mask(layout)
         for task in range(len(GOALS)):
-            d = DIST[task]
+            d = distances(GOALS[task], layout)
             for a in range(4):
-                nxt = move(cells, np.full(len(cells), a))
+                nxt = move(cells, np.full(len(cells), a), free)
                 ok = d[nxt[:, 0], nxt[:, 1]] == d[cells[:, 0], cells[:, 1]] - 1
                 self._optimal[task, cells[:, 0], cells[:, 1], a] = ok & (d[cells[:, 0], cells[:, 1]] > 0)
 
@@ -250,6 +296,9 @@ class Grid2Config:
     encoding: Encoding = param(
         "onehot", "observation: onehot = one-hot of the 121 cells (default), xy = (x, y) / 10 as "
         "the authors' code fed its networks")
+    layout: Layout = param(
+        "plus", "puddles: plus = the paper's '+' of walls (default), shifted = every wall moved "
+        "(the changed dynamics learned rewards are tested on)")
 
 
 class Grid2(Suite):
@@ -266,13 +315,14 @@ class Grid2(Suite):
 
     def make_env(self, envs_per_task: int, seed: int) -> GridVectorEnv:
         return GridVectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task),
-                             self.config.horizon, seed, self.config.encoding)
+                             self.config.horizon, seed, self.config.encoding, self.config.layout)
 
     def expert(self) -> Policy:
-        return BFSExpert()
+        return BFSExpert(self.config.layout)
 
     def scene(self) -> Scene:
-        obstacles = np.array([(x - 0.5, y - 0.5, 1.0, 1.0) for x, y in PUDDLES], dtype=np.float32)
+        obstacles = np.array([(x - 0.5, y - 0.5, 1.0, 1.0) for x, y in LAYOUTS[self.config.layout]],
+                             dtype=np.float32)
         return Scene(bounds=(-0.5, -0.5, SIZE - 0.5, SIZE - 0.5), obstacles=obstacles,
                      targets=np.array(GOALS, dtype=np.float32), target_radius=0.35)
 
@@ -280,11 +330,17 @@ class Grid2(Suite):
         # Row 0 of the image is the top of the grid (y = 10).
         ys, xs = np.meshgrid(np.arange(SIZE - 1, -1, -1), np.arange(SIZE), indexing="ij")
         cells = np.stack([xs.ravel(), ys.ravel()], -1)
-        return ValueMapSpec(obs=to_obs(cells, self.config.encoding), mask=FREE[xs, ys])
+        return ValueMapSpec(obs=to_obs(cells, self.config.encoding),
+                            mask=free_mask(self.config.layout)[xs, ys])
 
     def reset_options_all_starts(self) -> tuple[int, dict[str, Any]]:
-        starts = [start_cells(t) for t in range(len(TASKS))]
+        starts = [start_cells(t, self.config.layout) for t in range(len(TASKS))]
         return len(starts[0]), {"start_cells": np.concatenate(starts)}
 
-    def tabular(self) -> Tabular:
-        return tabular(self.config.encoding)
+    def tabular(self) -> TabularMDP:
+        return tabular(self.config.encoding, self.config.layout)[0]
+
+    def transfer_variants(self) -> dict[str, Suite]:
+        """The other layouts: same goals and observations, walls the demonstrator never saw."""
+        return {name: Grid2(dataclasses.replace(self.config, layout=name))
+                for name in LAYOUTS if name != self.config.layout}

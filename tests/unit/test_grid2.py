@@ -1,5 +1,6 @@
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 from mtirl_tasks.grid2 import DIST, FREE, GOALS, PUDDLES, Grid2, GridVectorEnv, start_cells, tabular
@@ -80,15 +81,53 @@ def test_expert_breaks_ties_with_the_generator():
     assert torch.equal(a1, a2) and set(a1.tolist()) == {2, 3}
 
 
-def test_tabular_form_agrees_with_the_dynamics():
-    tab = tabular()
-    assert tab.next_state.shape == (109, 4)
-    env = GridVectorEnv(np.zeros(109), 25)
-    for a in range(4):
-        env.reset(options={"start_cells": tab.cells})
-        env.step(np.full(109, a))
-        assert (env.pos == tab.cells[tab.next_state[:, a]]).all()
-    assert tab.cells[tab.goal_state].tolist() == [list(g) for g in GOALS]
+@pytest.mark.parametrize("layout", ["plus", "shifted"])
+def test_tabular_form_agrees_with_the_dynamics(layout):
+    from mtirl_tasks.grid2 import LAYOUTS
+
+    tab, cells = tabular("onehot", layout)
+    assert tab.next_state.shape == (2, 110, 4) and tab.obs.shape == (110, 121)
+    assert Grid2(Grid2.Config(layout=layout)).tabular().obs.tobytes() == tab.obs.tobytes()
+    absorbing = 109
+    for task, goal in enumerate(GOALS):
+        env = GridVectorEnv(np.full(109, task), 25, encoding="onehot", layout=layout)
+        for a in range(4):
+            obs, _ = env.reset(options={"start_cells": cells})
+            _, r, term, _, info = env.step(np.full(109, a))
+            want = np.where(term, absorbing, tab.index(_onehot(env.pos)))
+            assert (tab.next_state[task, :109, a] == want).all()
+            assert (tab.success[task, :109, a] == term).all()  # the step that ends it succeeds
+            assert (tab.reward[task, :109, a] == r).all()
+        assert (tab.next_state[task, absorbing] == absorbing).all()
+        assert (tab.reward[task, absorbing] == 0).all()
+        goal_state = tab.index(_onehot(np.array([goal])))[0]
+        assert tab.start[task, goal_state] == 0 and tab.start[task].sum() == pytest.approx(1)
+    assert not any(tuple(c) in LAYOUTS[layout] for c in cells.tolist())
+
+
+def _onehot(cells):
+    from mtirl_tasks.grid2 import to_obs
+
+    return to_obs(cells, "onehot")
+
+
+def test_shifted_layout_moves_every_wall_and_keeps_the_goals():
+    from mtirl_tasks.grid2 import LAYOUTS, distances
+
+    assert not set(LAYOUTS["plus"]) & set(LAYOUTS["shifted"])
+    for goal in GOALS:
+        d = distances(goal, "shifted")
+        assert d[goal] == 0 and 0 < d.max() <= 20  # every free cell reachable within the horizon
+    suite = Grid2()
+    variants = suite.transfer_variants()
+    assert list(variants) == ["shifted"] and variants["shifted"].config.layout == "shifted"
+    from mtirl.testing import check_suite
+
+    class Shifted(Grid2):
+        def __init__(self, config=None):
+            super().__init__(config or Grid2.Config(layout="shifted"))
+
+    assert all(c.ok for c in check_suite(Shifted, raise_on_failure=False))
 
 
 def test_registered_as_single_gymnasium_environments():
