@@ -91,10 +91,22 @@ class AdversarialImitation(Algorithm):
         self.iteration = 0
 
     # -- hooks: the discriminator's form ----------------------------------------------------
+    @property
+    def shaped(self) -> bool:
+        """The config asks for the disentangled form f = g(s, c) + gamma h(s', c) - h(s, c)
+        (a ``reward_form`` field set to ``shaped``; AIRL-form methods offer it)."""
+        return getattr(self.config, "reward_form", "state_action") == "shaped"
+
     def build_discriminator(self) -> None:
-        """Set ``self.disc``, an ``nn.Module`` holding every parameter of f (default: one MLP over
-        :meth:`disc_input`, a scalar out)."""
-        self.disc: nn.Module = mlp(self.disc_input_dim(), self.config.disc_hidden, 1)
+        """Set ``self.disc``, an ``nn.Module`` holding every parameter of f: by default one MLP
+        over :meth:`disc_input` with a scalar out; for ``reward_form = shaped`` a
+        :class:`ShapedDiscriminator`."""
+        if self.shaped:
+            self.disc: nn.Module = ShapedDiscriminator(
+                self.spec.obs_dim, self.context_dim if self.disc_uses_context else 0,
+                self.config.disc_hidden, self.config.generator.gamma)
+            return
+        self.disc = mlp(self.disc_input_dim(), self.config.disc_hidden, 1)
 
     def disc_input_dim(self) -> int:
         """Width of :meth:`disc_input`."""
@@ -110,8 +122,18 @@ class AdversarialImitation(Algorithm):
         return torch.cat(parts, -1)
 
     def f(self, steps: Steps) -> torch.Tensor:
-        """The discriminator's scalar f [B] per transition (default: f(s, a[, c]))."""
+        """The discriminator's scalar f [B] per transition (default: f(s, a[, c]), or the shaped
+        f(s, a, s') = g + gamma h(s') - h(s))."""
+        if self.shaped:
+            return self.disc(steps)
         return self.disc(self.disc_input(steps)).squeeze(-1)
+
+    def recovered_reward(self, steps: Steps) -> torch.Tensor:
+        """The reward this method recovers, [B]: f itself, or g(s, c) for the shaped form (its
+        test-time reward: the shaping h is what the dynamics added)."""
+        if self.shaped:
+            return self.disc.g(steps)
+        return self.f(steps)
 
     def build_extra(self) -> None:
         """Build further networks (under the seeded RNG), e.g. InfoGAIL's posterior."""
@@ -215,9 +237,10 @@ class AdversarialImitation(Algorithm):
     @torch.no_grad()
     def reward(self, obs, actions, next_obs, done, context, *, absorbing=None,
                next_absorbing=None) -> torch.Tensor:
-        """The discriminator's f: for the AIRL form the recovered reward (it recovers the
-        advantage at the optimum); for the GAIL form the logit log D - log(1 - D)."""
-        return self.f(steps_of(obs, actions, next_obs, done, context, absorbing, next_absorbing))
+        """:meth:`recovered_reward`: for the AIRL form f (it recovers the advantage at the
+        optimum) or g (shaped form); for the GAIL form the logit log D - log(1 - D)."""
+        return self.recovered_reward(steps_of(obs, actions, next_obs, done, context, absorbing,
+                                              next_absorbing))
 
     @torch.no_grad()
     def value(self, obs, context) -> torch.Tensor:
@@ -241,6 +264,46 @@ class AdversarialImitation(Algorithm):
         self.rng.set_state(state["rng"])
         self.iteration = int(state["iteration"])
         self.load_extra_state(state["extra"])
+
+
+class ShapedDiscriminator(nn.Module):
+    """The disentangled AIRL discriminator of Fu et al. 2018 (their eq. 4), conditioned on c:
+
+        f(s, a, s', c) = g(s, c) + gamma h(s', c) - h(s, c)
+
+    g is a state-only reward and h a shaping potential, each an MLP over features(s) (and c).
+    Terminals: the paper's code applies gamma h(s') at every step, with no done mask (its
+    episodes run to a fixed length). In mtirl's default absorbing mode every step has a
+    successor as well - after the goal it is the absorbing state, whose h is learned like any
+    other - so f is exactly that. A step marked done (``goal_row`` and ``none`` modes) has no
+    successor; there gamma h(s') is taken as 0.
+    """
+
+    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...], gamma: float) -> None:
+        super().__init__()
+        self.context_dim = context_dim
+        self.gamma = gamma
+        self.g_net = mlp(obs_dim + 1 + context_dim, hidden, 1)
+        self.h_net = mlp(obs_dim + 1 + context_dim, hidden, 1)
+
+    def _x(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        parts = [state_features(obs, absorbing)]
+        if self.context_dim:
+            parts.append(context)
+        return torch.cat(parts, -1)
+
+    def g(self, steps: Steps) -> torch.Tensor:
+        """The state-only reward g(s, c) [B]."""
+        return self.g_net(self._x(steps.obs, steps.absorbing, steps.context)).squeeze(-1)
+
+    def h(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """The shaping potential h(s, c) [B]."""
+        return self.h_net(self._x(obs, absorbing, context)).squeeze(-1)
+
+    def forward(self, steps: Steps) -> torch.Tensor:
+        h_next = self.h(steps.next_obs, steps.next_absorbing, steps.context)
+        h_next = torch.where(steps.done, torch.zeros_like(h_next), h_next)
+        return self.g(steps) + self.gamma * h_next - self.h(steps.obs, steps.absorbing, steps.context)
 
 
 def single_task_spec(spec: SuiteSpec, task: TaskSpec) -> SuiteSpec:

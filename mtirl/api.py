@@ -497,7 +497,7 @@ class Algorithm(abc.ABC):
 
     Capabilities are class attributes, declared once and read by the runner, the evaluators and
     the conformance checks (never probed by calling a method): ``uses_rollouts``,
-    ``learns_reward``, ``has_value`` and ``n_codes``.
+    ``learns_reward``, ``has_value``, ``requires_tabular`` and ``n_codes``.
     """
 
     Config: ClassVar[type]
@@ -508,6 +508,9 @@ class Algorithm(abc.ABC):
     """False for methods without a reward model; their :meth:`reward` raises."""
     has_value: ClassVar[bool] = False
     """True when :meth:`value` gives V(s, c) (value maps are drawn for it)."""
+    requires_tabular: ClassVar[bool] = False
+    """True for exact methods that need the suite's finite MDP (``setup.tabular``); the runner
+    refuses them on suites without one."""
     n_codes: int | None = None
     """Latent-code methods (InfoGAIL) set the number of codes K. Their :meth:`context` draws codes
     for collection, and evaluation runs every code (:meth:`code_context`) on every task and

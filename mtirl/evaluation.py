@@ -13,7 +13,10 @@ its ``evaluators(setup)`` method. The built-ins, in order:
 - :class:`SuccessBar`: the first evaluation with every task at ``success_bar``, and the first
   streak of ``bar_hold`` such evaluations in a row;
 - :class:`ValueMaps`: V(s, c) per task over the suite's lattice (algorithms with ``has_value``);
-- :class:`RenderedEpisodes`: a rendered greedy episode per task (suites with ``can_render``).
+- :class:`RenderedEpisodes`: a rendered greedy episode per task (suites with ``can_render``);
+- :class:`mtirl.reward_metrics.RewardRecovery`: at every evaluation, how well the learned reward
+  matches the true one and whether it solves the task, also on changed dynamics (algorithms
+  with ``learns_reward``, suites with a :meth:`~mtirl.api.Suite.tabular` MDP).
 
 Latent-code methods are evaluated with every code on every task; each task is reported under
 the code of the best one-to-one code-to-task assignment (Hungarian algorithm,
@@ -303,6 +306,10 @@ def evaluators(setup: EvalSetup, algo: Algorithm) -> list[Evaluator]:
         out.append(ValueMaps(setup))
     if setup.suite.can_render:
         out.append(RenderedEpisodes(setup))
+    if algo.learns_reward and setup.suite.spec.discrete and setup.suite.tabular() is not None:
+        from mtirl.reward_metrics import RewardRecovery
+
+        out.append(RewardRecovery(setup))
     return out + list(setup.suite.evaluators(setup)) + list(algo.evaluators(setup))
 
 

@@ -59,6 +59,8 @@ class RunConfig:
     eval_trials: int = param(40, "evaluation episodes per task from random starts", ge=1)
     eval_all_starts: bool = param(True, "also evaluate from every start state when finite")
     value_map_every: int = param(50, "log V(s, c) images every K iterations", ge=1)
+    reward_every: int = param(50, "measure the learned reward against the true one every K "
+                              "iterations (and at the end), on suites with a tabular MDP", ge=1)
     render_every: int = param(50, "record a rendered greedy episode per task every K iterations "
                               "(and at the end), where the suite can render", ge=1)
     success_bar: float = param(0.975, "success fraction per task that counts as solved (39/40)",
@@ -345,6 +347,9 @@ def execute(run_spec: RunSpec, out: Path, *, force: bool = False, resume: bool =
     path = run_dir(out, run_spec)
     # Everything that can refuse bad input does so before the run folder is touched.
     suite = registry.load_suite(run_spec.suite)(run_spec.suite_config)
+    if registry.load_algorithm(run_spec.algo).requires_tabular and suite.tabular() is None:
+        raise ConfigError(f"{run_spec.algo} needs a suite with a tabular MDP (Suite.tabular); "
+                          f"{run_spec.suite} has none")
     check_memory(suite.spec, run_spec.run)
     demos, demo_file = _demonstrations(run_spec.run, suite)
     with RunLock(path):

@@ -7,12 +7,18 @@ paper's "two AIRL models learning the two tasks separately"); the run reports su
     R      = log D - log(1 - D) + beta log pi = f - (1 - beta) log pi
 
 beta = 0 (default) is plain AIRL; beta > 0 is "AIRL with the ERC" (S-GAIL's coefficient).
-This f has no shaping term h(s'): the S-GAIL paper's comparison uses the state-action form.
+The default f(s, a) has no shaping term: the S-GAIL paper's comparison uses the state-action
+form. ``--set reward_form=shaped`` gives Fu et al.'s disentangled form
+
+    f(s, a, s') = g(s) + gamma h(s') - h(s),    recovered reward g(s)
+
+(:class:`mtirl.adversarial_base.ShapedDiscriminator`, which says how terminals are handled).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
 from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
@@ -27,6 +33,9 @@ class AIRLConfig(AdversarialConfig):
     beta: float = param(0.0, "ERC coefficient beta (0 = plain AIRL)", ge=0.0, le=1.0)
     beta_end: float | None = param(None, "beta at the last iteration (none = constant)",
                                    ge=0.0, le=1.0)
+    reward_form: Literal["state_action", "shaped"] = param(
+        "state_action", "f(s, a, c) (state_action, the paper's) or the disentangled "
+        "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
 class SingleTaskAIRL(AdversarialImitation):

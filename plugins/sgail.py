@@ -12,6 +12,13 @@ Sign conventions: f is a reward (higher = more expert-like); log pi <= 0 for dis
 -(1 - beta) log pi is an entropy bonus that beta = 1 removes. beta = 0 is AIRL's pseudo-reward
 ("S-GAIL without the ERC"). In the absorbing state log pi is 0 (no choice is made there).
 
+Recovered reward (:meth:`reward`): f(s, a, c). With ``--set reward_form=shaped`` the
+discriminator takes Fu et al.'s (2018) disentangled form, conditioned on c,
+
+    f(s, a, s', c) = g(s, c) + gamma h(s', c) - h(s, c),     recovered reward g(s, c)
+
+(:class:`mtirl.adversarial_base.ShapedDiscriminator`; the paper itself uses f(s, a, c)).
+
 Choices where the paper is silent or disagrees with the authors' code (each a config field):
 the discriminator's Adam rate is the paper's 1e-3 (the code used 1e-4); V_phi regresses on the
 lambda-return (the algorithm box writes R); terminals default to an absorbing state, see
@@ -21,6 +28,7 @@ lambda-return (the algorithm box writes R); terminals default to an absorbing st
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
@@ -38,6 +46,9 @@ class SGAILConfig(AdversarialConfig):
                         ge=0.0, le=1.0)
     beta_end: float | None = param(
         None, "beta at the last iteration, reached linearly (none = constant beta)", ge=0.0, le=1.0)
+    reward_form: Literal["state_action", "shaped"] = param(
+        "state_action", "f(s, a, c) (state_action, the paper's) or the disentangled "
+        "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
 class SGAIL(AdversarialImitation):

@@ -13,6 +13,7 @@ from mtirl_tasks.reacher2 import Reacher2, Reacher2Config
 from mtirl import registry
 from mtirl.api import AlgorithmContext, Policy
 from mtirl.demos import make_demos
+from mtirl.errors import ConfigError
 from mtirl.rollout import collect
 
 ALGORITHMS = sorted(registry.entries("algorithm"))
@@ -42,12 +43,16 @@ def rollouts(suite, algo, seed):
 
 def build(name, suite, seed=0):
     cls = registry.load_algorithm(name)
-    return cls(AlgorithmContext(suite.spec, seed, 5), cls.Config())
+    return cls(AlgorithmContext(suite.spec, seed, 5, tabular=suite.tabular()), cls.Config())
 
 
 @pytest.mark.parametrize("name", ALGORITHMS)
 def test_algorithm_contract(name, suite_demos):
     suite, demos = suite_demos
+    if registry.load_algorithm(name).requires_tabular and suite.tabular() is None:
+        with pytest.raises(ConfigError, match="tabular"):  # refused, with one line
+            build(name, suite)
+        return
     algo = build(name, suite)
     assert isinstance(algo.policy(), Policy)
     for it in range(3):

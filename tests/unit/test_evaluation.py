@@ -144,9 +144,11 @@ def test_evaluators_follow_the_declared_capabilities():
     def kinds(suite, cls):
         return [type(e).__name__ for e in evaluators(setup_for(suite), build(cls, suite))]
 
-    assert kinds(Grid2(), SGAIL) == ["RolloutEvaluation", "SuccessBar", "ValueMaps"]
-    assert kinds(Grid2(), BC) == ["RolloutEvaluation", "SuccessBar"]  # has_value = False
-    assert kinds(RenderingGrid(), SGAIL)[-1] == "RenderedEpisodes"
+    assert kinds(Grid2(), SGAIL) == ["RolloutEvaluation", "SuccessBar", "ValueMaps",
+                                     "RewardRecovery"]
+    # BC: has_value = False and learns_reward = False
+    assert kinds(Grid2(), BC) == ["RolloutEvaluation", "SuccessBar"]
+    assert "RenderedEpisodes" in kinds(RenderingGrid(), SGAIL)
     assert "RenderedEpisodes" not in kinds(UndeclaredRenderGrid(), SGAIL)
 
 
