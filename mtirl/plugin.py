@@ -29,6 +29,7 @@ from mtirl.api import (
     Steps,
     Suite,
     SuiteSpec,
+    TabularMDP,
     TaskSpec,
     Trajectories,
     ValueMapSpec,
@@ -53,7 +54,7 @@ __all__ = [
     "API_VERSION",
     # contracts and batch types
     "Algorithm", "AlgorithmContext", "Policy", "Scene", "Suite", "SuiteSpec", "TaskSpec",
-    "Trajectories", "ValueMapSpec", "Steps", "steps_of", "register_task_envs",
+    "Trajectories", "ValueMapSpec", "Steps", "steps_of", "register_task_envs", "TabularMDP",
     # evaluators and sinks: what runs after each update, where the output goes
     "Evaluator", "EvalSetup", "LoopState", "task_context", "Sink", "SinkSetup",
     # configs

@@ -2,7 +2,8 @@
 
 Per (variant, suite, task): final greedy success over seeds as the mean with a 95% stratified-
 bootstrap confidence interval and the interquartile mean, from rliable (Agarwal et al. 2021),
-plus the same for success from every start where the suite has them. Curves: success against
+plus the same for success from every start where the suite has them, and for the reward-recovery
+measures of :mod:`mtirl.reward_metrics` where the runs have them. Curves: success against
 iteration and against environment steps, mean over seeds with a 95% bootstrap band (the band
 is explained under the figure and in table.md).
 """
@@ -21,6 +22,15 @@ from mtirl.errors import MtirlError
 from mtirl.record import read_metrics
 
 REPS = 2000
+
+REWARD_MEASURES = (
+    ("reward_epic", "learned reward: EPIC distance to the true reward (0 best)"),
+    ("reward_pearson", "learned reward: Pearson distance, no canonicalisation (0 best)"),
+    ("reward_vi_success", "learned reward: value-iteration policy, every start"),
+    ("reward_vi_success_shifted", "learned reward on the shifted layout: value iteration, every start"),
+    ("policy_success_shifted", "the policy itself on the shifted layout, every start"),
+)
+"""Reward-recovery measures (:mod:`mtirl.reward_metrics`), reported where the runs have them."""
 
 
 def _runs(folder: Path) -> list[dict[str, Any]]:
@@ -64,7 +74,8 @@ def make_report(folder: Path) -> list[Path]:
         tasks = list(rs[0]["final"])
         trials = rs[0]["eval_trials"]
         measures = (("success", f"greedy, {trials} random starts"),
-                    ("success_all_starts", "greedy, every start"))
+                    ("success_all_starts", "greedy, every start"),
+                    *REWARD_MEASURES)
         for key, what in measures:
             if not all(key in r["final"][t] for r in rs for t in tasks):
                 continue

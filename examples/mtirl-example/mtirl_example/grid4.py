@@ -2,7 +2,8 @@
 
 Observation: a one-hot of the 81 cells. Actions 0 = +x, 1 = +y, 2 = -x, 3 = -y; blocked moves
 stay put. Horizon 20. True reward: -1 per step taken. Expert: BFS shortest paths, ties broken
-with the caller's generator.
+with the caller's generator. ``Grid4.tabular()`` gives the grid as an exact finite MDP per task,
+for exact methods (``mce-irl``) and the exact reward measures.
 
 Each task is also a single gymnasium environment, ``mtirl/Grid4BottomLeft-v0`` and so on; from a
 fresh interpreter name the module too: ``gymnasium.make("mtirl_example.grid4:mtirl/Grid4TopRight-v0")``.
@@ -20,7 +21,16 @@ import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from mtirl.plugin import Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, param, register_task_envs
+from mtirl.plugin import (
+    Scene,
+    Suite,
+    SuiteSpec,
+    TabularMDP,
+    TaskSpec,
+    ValueMapSpec,
+    param,
+    register_task_envs,
+)
 
 N = 9
 BLOCK = [(x, y) for x in (3, 4, 5) for y in (3, 4, 5)]
@@ -67,6 +77,39 @@ CELLS = np.argwhere(FREE)
 def start_cells(task: int) -> np.ndarray:
     """Every free cell except the task's goal: int [71, 2]."""
     return CELLS[~(CELLS == np.array(GOALS[task])).all(-1)]
+
+
+def tabular() -> TabularMDP:
+    """grid4 as a finite MDP per task: the free cells (``CELLS``, row-major in x), then the
+    absorbing state.
+
+    Under task k a step into goal k ends the episode: it leads to the absorbing state, costs -1
+    like every step, and succeeds. Steps from the other goals are ordinary moves. Starts are
+    uniform over the free cells other than the task's goal.
+    """
+    n = len(CELLS)
+    index = {tuple(c): i for i, c in enumerate(CELLS.tolist())}
+    moved = np.stack([[index[tuple(c)] for c in move(CELLS, np.full(n, a)).tolist()]
+                      for a in range(4)], -1)  # [n, 4]
+    absorbing_state = n
+    k = len(GOALS)
+    next_state = np.full((k, n + 1, 4), absorbing_state, dtype=np.int64)
+    success = np.zeros((k, n + 1, 4), dtype=bool)
+    reward = np.zeros((k, n + 1, 4), dtype=np.float32)
+    start = np.zeros((k, n + 1))
+    for task, goal in enumerate(GOALS):
+        into_goal = moved == index[goal]
+        next_state[task, :n] = np.where(into_goal, absorbing_state, moved)
+        success[task, :n] = into_goal
+        reward[task, :n] = -1.0
+        start[task, :n] = 1.0
+        start[task, index[goal]] = 0.0
+        start[task] /= start[task].sum()
+    absorbing = np.zeros(n + 1, dtype=bool)
+    absorbing[-1] = True
+    return TabularMDP(obs=np.concatenate([onehot(CELLS), np.zeros((1, N * N), np.float32)]),
+                      absorbing=absorbing, next_state=next_state, reward=reward, success=success,
+                      start=start)
 
 
 class Grid4Env(VectorEnv):
@@ -195,3 +238,6 @@ class Grid4(Suite):
     def reset_options_all_starts(self) -> tuple[int, dict[str, Any]]:
         starts = [start_cells(t) for t in range(len(TASKS))]
         return len(starts[0]), {"start_cells": np.concatenate(starts)}
+
+    def tabular(self) -> TabularMDP:
+        return tabular()
