@@ -254,6 +254,55 @@ def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None
 
 
 @app.command()
+def retrain(
+    run_dir: Annotated[Path, typer.Argument(help="a run folder (config.json and checkpoint.pt)")],
+    suite: Annotated[str | None, typer.Option(
+        help="suite to retrain on (default: the run's); same tasks and spaces")] = None,
+    iterations: Annotated[int | None, typer.Option(
+        help="training iterations (default: the run's)")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the fresh generator")] = 0,
+    set_: Annotated[list[str] | None, typer.Option(
+        "--set", help="suite.key=value, run.key=value, generator.key=value")] = None,
+    out: Annotated[Path | None, typer.Option(
+        help="output folder (default: RUN_DIR/retrain/<suite>/seed<k>)")] = None,
+    force: Annotated[bool, typer.Option(help="replace a retrain in the output folder")] = False,
+) -> None:
+    """Freeze a run's learned reward and train a fresh generator on it alone; reports the true
+    success per task."""
+    from mtirl.retrain import execute_retrain, resolve_retrain
+    from mtirl.runner import Interrupted
+
+    try:
+        spec = resolve_retrain(run_dir, suite=suite, overrides=parse_set_options(set_ or []),
+                               iterations=iterations, seed=seed, out=out)
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    names = [t.name for t in spec.suite.spec.tasks]
+    trials, total = spec.run_spec.run.eval_trials, spec.run_spec.run.iterations
+    console.print(f"retraining a fresh generator on the frozen reward of {spec.source.path} "
+                  f"({spec.source.run_spec.name}, iteration {spec.source.iteration}) on "
+                  f"{spec.run_spec.suite}", soft_wrap=True, highlight=False)
+
+    def on_iteration(it: int, row: dict[str, Any]) -> None:
+        if f"eval/{names[0]}/success" in row:
+            scores = "  ".join(f"{n} {round(row[f'eval/{n}/success'] * trials)}/{trials}"
+                               for n in names if f"eval/{n}/success" in row)
+            console.print(progress_line(it, total, row, scores), highlight=False, soft_wrap=True)
+
+    try:
+        summary = execute_retrain(spec, force=force, progress=on_iteration)
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    except FloatingPointError as exc:
+        err_console.print(f"[bold red]numerical fault:[/] {exc}", soft_wrap=True)
+        raise typer.Exit(1) from None
+    except Interrupted as exc:
+        err_console.print(f"interrupted by {exc} (retrain folder {spec.path})", soft_wrap=True)
+        raise typer.Exit(exc.exit_code) from None
+    print_summary(summary, names, spec.path)
+
+
+@app.command()
 def matrix(
     algos: Annotated[str | None, typer.Option(
         help="comma-separated algorithms (each its own variant)")] = None,

@@ -314,7 +314,7 @@ def _demonstrations(run: RunConfig, suite: Suite) -> tuple[Trajectories, Path]:
     return get_demos(suite, run.demos, run.demo_seed, run.terminal)
 
 
-def _open_folder(path: Path, run_spec: RunSpec, *, force: bool, resume: bool) -> dict[str, Any] | None:
+def open_folder(path: Path, run_spec: RunSpec, *, force: bool, resume: bool = False) -> dict[str, Any] | None:
     """Make the folder ready to write (the lock is held): the checkpoint to resume from, or
     None for a fresh run (the folder then holds only its config.json)."""
     if resume and (path / "config.json").exists():
@@ -353,7 +353,7 @@ def execute(run_spec: RunSpec, out: Path, *, force: bool = False, resume: bool =
     check_memory(suite.spec, run_spec.run)
     demos, demo_file = _demonstrations(run_spec.run, suite)
     with RunLock(path):
-        checkpoint = _open_folder(path, run_spec, force=force, resume=resume)
+        checkpoint = open_folder(path, run_spec, force=force, resume=resume)
         if checkpoint is not None and checkpoint["loop"]["iteration"] >= run_spec.run.iterations:
             return json.loads((path / "summary.json").read_text())
         training = Training(run_spec, suite, demos, demo_file, path, checkpoint)
@@ -364,15 +364,19 @@ class Training:
     """One run's objects - algorithm, environments, evaluators, sinks - and its loop."""
 
     def __init__(self, run_spec: RunSpec, suite: Suite, demos: Trajectories, demo_file: Path,
-                 path: Path, checkpoint: dict[str, Any] | None) -> None:
+                 path: Path, checkpoint: dict[str, Any] | None,
+                 algo: Algorithm | None = None) -> None:
+        """`algo` replaces the registered algorithm `run_spec.algo` names (``mtirl retrain``
+        trains a prebuilt one)."""
         self.run_spec, self.run_cfg, self.suite = run_spec, run_spec.run, suite
         self.demos, self.demo_file, self.path = demos, demo_file, path
         run, seed = self.run_cfg, run_spec.seed
         torch.set_num_threads(run.threads)
-        algo_cls = registry.load_algorithm(run_spec.algo)
-        self.algo: Algorithm = algo_cls(AlgorithmContext(suite.spec, seed, run.iterations,
-                                                         tabular=suite.tabular()),
-                                        run_spec.algo_config)
+        if algo is None:
+            algo = registry.load_algorithm(run_spec.algo)(
+                AlgorithmContext(suite.spec, seed, run.iterations, tabular=suite.tabular()),
+                run_spec.algo_config)
+        self.algo: Algorithm = algo
         self.collect_gen = torch.Generator().manual_seed(seed)
         self.eval_gen = torch.Generator().manual_seed(seed + 1)  # sampled evaluation actions
         self.state = LoopState(recording_id=str(uuid.uuid4()))
