@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 import torch
 from torch import nn
 
-from mtirl.adversarial_math import discriminator_loss
+from mtirl.adversarial_math import discriminator_loss, linear_schedule
 from mtirl.api import (
     Algorithm,
     AlgorithmContext,
@@ -264,6 +264,26 @@ class AdversarialImitation(Algorithm):
         self.rng.set_state(state["rng"])
         self.iteration = int(state["iteration"])
         self.load_extra_state(state["extra"])
+
+
+class EntropyCoefficient:
+    """S-GAIL's entropy-regularisation coefficient for the methods that have one (S-GAIL, AIRL,
+    InfoGAIL+AIRL), listed before the adversarial base: ``beta`` from the config's ``beta`` and
+    ``beta_end``, moved once per iteration (the paper's ``beta <- beta + delta_beta``), and logged
+    as the metric ``beta``. Methods without one never see or log it."""
+
+    config: Any
+    iteration: int
+    setup: AlgorithmContext
+
+    @property
+    def beta(self) -> float:
+        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
+        cfg = self.config
+        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
+
+    def schedule_metrics(self) -> dict[str, float]:
+        return {"beta": self.beta}
 
 
 class ShapedDiscriminator(nn.Module):

@@ -20,8 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
-from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
+from mtirl.adversarial_base import (
+    AdversarialConfig,
+    AdversarialImitation,
+    EntropyCoefficient,
+    PerTask,
+)
+from mtirl.adversarial_math import airl_logit, airl_reward
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
 
@@ -38,7 +43,7 @@ class AIRLConfig(AdversarialConfig):
         "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
-class SingleTaskAIRL(AdversarialImitation):
+class SingleTaskAIRL(EntropyCoefficient, AdversarialImitation):
     """One AIRL model for a one-task suite (its context is the constant 1)."""
 
     Config = AIRLConfig
@@ -46,15 +51,6 @@ class SingleTaskAIRL(AdversarialImitation):
 
     def __init__(self, setup: AlgorithmContext, config: AIRLConfig | None = None) -> None:
         super().__init__(setup, config or AIRLConfig(), context_dim=1)
-
-    @property
-    def beta(self) -> float:
-        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
-        cfg = self.config
-        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
-
-    def schedule_metrics(self) -> dict[str, float]:
-        return {"beta": self.beta}
 
     def logit(self, f, steps, log_pi):
         return airl_logit(f, log_pi)  # f - log pi

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import torch
 from mtirl_plugins.infogail import InfoGAIL, InfoGAILConfig
 
-from mtirl.adversarial_base import Steps
-from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
+from mtirl.adversarial_base import EntropyCoefficient, Steps
+from mtirl.adversarial_math import airl_logit, airl_reward
 from mtirl.config import param
 
 
@@ -30,19 +30,10 @@ class InfoGAILAIRLConfig(InfoGAILConfig):
                                    ge=0.0, le=1.0)
 
 
-class InfoGAILAIRL(InfoGAIL):
+class InfoGAILAIRL(EntropyCoefficient, InfoGAIL):
     """InfoGAIL with the AIRL discriminator and S-GAIL's ERC."""
 
     Config = InfoGAILAIRLConfig
-
-    @property
-    def beta(self) -> float:
-        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
-        cfg = self.config
-        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
-
-    def schedule_metrics(self) -> dict[str, float]:
-        return {"beta": self.beta}
 
     def disc_log_pi(self, steps: Steps) -> torch.Tensor:
         """log pi(a|s) = logsumexp_c log pi(a|s,c) - log K; 0 in the absorbing state."""

@@ -32,8 +32,13 @@ from typing import Literal
 
 import torch
 
-from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, Steps
-from mtirl.adversarial_math import airl_logit, airl_reward, linear_schedule
+from mtirl.adversarial_base import (
+    AdversarialConfig,
+    AdversarialImitation,
+    EntropyCoefficient,
+    Steps,
+)
+from mtirl.adversarial_math import airl_logit, airl_reward
 from mtirl.api import AlgorithmContext
 from mtirl.config import param
 
@@ -51,7 +56,7 @@ class SGAILConfig(AdversarialConfig):
         "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
-class SGAIL(AdversarialImitation):
+class SGAIL(EntropyCoefficient, AdversarialImitation):
     """S-GAIL: task-conditioned AIRL discriminator with the entropy-regularisation coefficient."""
 
     Config = SGAILConfig
@@ -59,15 +64,6 @@ class SGAIL(AdversarialImitation):
 
     def __init__(self, setup: AlgorithmContext, config: SGAILConfig | None = None) -> None:
         super().__init__(setup, config or SGAILConfig(), context_dim=setup.spec.n_tasks)
-
-    @property
-    def beta(self) -> float:
-        """beta_i = beta + i * delta_beta: linear from ``beta`` to ``beta_end`` (or constant)."""
-        cfg = self.config
-        return linear_schedule(cfg.beta, cfg.beta_end, self.iteration, self.setup.total_iterations)
-
-    def schedule_metrics(self) -> dict[str, float]:
-        return {"beta": self.beta}
 
     def logit(self, f: torch.Tensor, steps: Steps, log_pi: torch.Tensor) -> torch.Tensor:
         # log D - log(1 - D) = f - log pi

@@ -3,6 +3,13 @@ import os
 import pytest
 import torch
 
+# 60 iterations of the default S-GAIL config: it reaches the success bar around there (99% from
+# every start at iteration 59 when the tests using it were written)
+SGAIL_60 = ("sgail", "grid2", 0, {"run.eval_every": "59", "run.sinks": ""}, 60)
+# two small iterations: a run folder with a checkpoint, for what needs no good reward
+TINY = ("sgail", "grid2", 0, {"run.sinks": "", "run.envs_per_task": "8", "run.eval_trials": "4",
+                              "run.eval_all_starts": "false"}, 2)
+
 
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path_factory, monkeypatch):
@@ -13,3 +20,43 @@ def _isolated_cache(tmp_path_factory, monkeypatch):
 
 def pytest_configure(config):
     os.environ.setdefault("MTIRL_CACHE", "")
+
+
+def _trained_run(tmp_path_factory, algo, suite, seed, overrides, iterations):
+    """Train the run once per test session and return its folder."""
+    from mtirl.runner import execute, resolve, run_dir, stored_config
+
+    base = tmp_path_factory.getbasetemp()
+    spec = resolve(algo, suite, seed, overrides, iterations=iterations)
+    out = base / "shared-runs" / f"{algo}-{iterations}"
+    path = run_dir(out, spec)
+    if not ((path / "summary.json").exists() and stored_config(path) == spec.resolved()):
+        with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
+            mp.setenv("MTIRL_CACHE", str(base / "cache"))
+            execute(spec, out, force=True)
+    return path
+
+
+@pytest.fixture(scope="session")
+def sgail_run(tmp_path_factory):
+    """An S-GAIL grid2 run good enough to reach the bar (60 iterations)."""
+    return _trained_run(tmp_path_factory, *SGAIL_60)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """A 2-iteration S-GAIL grid2 run: a folder with a checkpoint, no good reward."""
+    return _trained_run(tmp_path_factory, *TINY)
+
+
+@pytest.fixture(scope="session")
+def tiny_args():
+    """The (algo, suite, seed, overrides, iterations) of :func:`tiny_run`."""
+    return TINY
+
+
+@pytest.fixture(scope="session")
+def trained_run(tmp_path_factory):
+    """trained_run(algo, suite, seed, overrides, iterations) -> the folder of that run, trained
+    once per session."""
+    return lambda *args: _trained_run(tmp_path_factory, *args)

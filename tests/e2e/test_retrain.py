@@ -13,37 +13,10 @@ from mtirl.record import read_metrics
 from mtirl.retrain import Retrain, _no_demos, resolve_retrain, retrain
 from mtirl.rewards import load_run
 from mtirl.rollout import collect
-from mtirl.runner import execute, resolve, run_dir, stored_config
 
 runner = CliRunner()
-# the S-GAIL run of tests/unit/test_rewards.py: trained once per session, whichever file runs first
-SGAIL = ("sgail", "grid2", 0, {"run.eval_every": "59", "run.sinks": ""}, 60)
-TINY = ("sgail", "grid2", 0, {"run.sinks": "", "run.envs_per_task": "8", "run.eval_trials": "4",
-                              "run.eval_all_starts": "false"}, 2)
 
 
-def trained_run(tmp_path_factory, algo, suite, seed, overrides, iterations):
-    """Train the run once per test session (test_rewards.py and test_retrain.py share it) and
-    return its folder."""
-    base = tmp_path_factory.getbasetemp()
-    spec = resolve(algo, suite, seed, overrides, iterations=iterations)
-    out = base / "shared-runs" / f"{algo}-{iterations}"
-    path = run_dir(out, spec)
-    if not ((path / "summary.json").exists() and stored_config(path) == spec.resolved()):
-        with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
-            mp.setenv("MTIRL_CACHE", str(base / "cache"))
-            execute(spec, out, force=True)
-    return path
-
-
-@pytest.fixture(scope="module")
-def sgail_run(tmp_path_factory):
-    return trained_run(tmp_path_factory, *SGAIL)
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    return trained_run(tmp_path_factory, *TINY)
 
 
 def test_retrain_writes_a_run_folder_with_true_success_per_task(tiny_run, tmp_path):
@@ -135,11 +108,11 @@ def one_line_error(args):
     return result.output
 
 
-def test_errors_are_one_line(tiny_run, tmp_path, tmp_path_factory):
+def test_errors_are_one_line(tiny_run, tmp_path, trained_run):
     assert "not a folder" in one_line_error([str(tmp_path / "absent")])
     shutil.copy(tiny_run / "config.json", tmp_path / "config.json")
     assert "checkpoint.pt" in one_line_error([str(tmp_path)])
-    bc = trained_run(tmp_path_factory, "bc", "grid2", 0, {"run.sinks": ""}, 1)
+    bc = trained_run("bc", "grid2", 0, {"run.sinks": ""}, 1)
     assert "learns no reward" in one_line_error([str(bc)])
     assert "tasks" in one_line_error([str(tiny_run), "--suite", "reacher2"])
     assert "observes" in one_line_error([str(tiny_run), "--set", "suite.encoding=xy"])

@@ -9,45 +9,17 @@ from mtirl_tasks.grid2 import GOALS, start_cells
 
 from mtirl.errors import MtirlError
 from mtirl.rewards import LearnedReward, load_run, reward_context
-from mtirl.runner import RunConfig, execute, resolve, run_dir, stored_config
+from mtirl.runner import RunConfig, resolve
 
 ENV = "mtirl_tasks.grid2:mtirl/Grid2TopRight-v0"
 TOP_RIGHT = 1
-# 60 iterations of the default S-GAIL config: it reaches the success bar around there
-# (99% from every start at iteration 59 when this test was written).
-SGAIL = ("sgail", "grid2", 0, {"run.eval_every": "59", "run.sinks": ""}, 60)
-# two small iterations: a run folder with a checkpoint, for what needs no good reward
-TINY = ("sgail", "grid2", 0, {"run.sinks": "", "run.envs_per_task": "8", "run.eval_trials": "4",
-                              "run.eval_all_starts": "false"}, 2)
 
 
-def trained_run(tmp_path_factory, algo, suite, seed, overrides, iterations):
-    """Train the run once per test session (test_rewards.py and test_retrain.py share it) and
-    return its folder."""
-    base = tmp_path_factory.getbasetemp()
-    spec = resolve(algo, suite, seed, overrides, iterations=iterations)
-    out = base / "shared-runs" / f"{algo}-{iterations}"
-    path = run_dir(out, spec)
-    if not ((path / "summary.json").exists() and stored_config(path) == spec.resolved()):
-        with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
-            mp.setenv("MTIRL_CACHE", str(base / "cache"))
-            execute(spec, out, force=True)
-    return path
 
 
-@pytest.fixture(scope="module")
-def sgail_run(tmp_path_factory):
-    return trained_run(tmp_path_factory, *SGAIL)
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    return trained_run(tmp_path_factory, *TINY)
-
-
-def test_load_run_rebuilds_the_run(tiny_run):
+def test_load_run_rebuilds_the_run(tiny_run, tiny_args):
     loaded = load_run(tiny_run)
-    assert loaded.run_spec.resolved() == resolve(*TINY[:4], iterations=TINY[4]).resolved()
+    assert loaded.run_spec.resolved() == resolve(*tiny_args[:4], iterations=tiny_args[4]).resolved()
     assert loaded.iteration == 2 and loaded.assignment is None
     assert loaded.algo.iteration == 2  # the checkpoint's state, not a fresh S-GAIL
     assert torch.equal(reward_context(loaded, "top_right", 3), torch.tensor([[0.0, 1.0]] * 3))
@@ -138,7 +110,7 @@ def test_wrapper_refuses_another_observation_space(tiny_run):
         LearnedReward(gym.make(ENV), tiny_run, 2)
 
 
-def test_load_run_errors_are_one_line(tmp_path, tmp_path_factory):
+def test_load_run_errors_are_one_line(tmp_path, trained_run):
     for folder in (tmp_path / "absent", tmp_path):
         with pytest.raises(MtirlError) as exc:
             load_run(folder)
@@ -146,7 +118,7 @@ def test_load_run_errors_are_one_line(tmp_path, tmp_path_factory):
     (tmp_path / "config.json").write_text("{}")
     with pytest.raises(MtirlError, match="checkpoint.pt"):
         load_run(tmp_path)
-    bc = trained_run(tmp_path_factory, "bc", "grid2", 0, {"run.sinks": ""}, 1)
+    bc = trained_run("bc", "grid2", 0, {"run.sinks": ""}, 1)
     with pytest.raises(MtirlError, match="learns no reward") as exc:
         load_run(bc)
     assert "\n" not in str(exc.value)
