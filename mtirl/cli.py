@@ -11,6 +11,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console, Group
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -32,7 +33,8 @@ err_console = Console(stderr=True)
 
 
 def _fail(exc: Exception) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+    # the message is text, not markup: 'mtirl[ray]' must print as written
+    err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
     return typer.Exit(2)
 
 
@@ -313,13 +315,29 @@ def matrix(
     iterations: Annotated[int | None, typer.Option(
         help="training iterations of every cell; wins over run.iterations from --set, the file's "
         "set and the variants' set")] = None,
-    jobs: Annotated[int | None, typer.Option(help="cells run at once (default: the number of cores)")] = None,
+    jobs: Annotated[int | None, typer.Option(
+        help="cells run at once, --executor local (default: the number of cores)")] = None,
     out: Annotated[Path, typer.Option(help="matrix folder")] = Path("runs/matrix"),
+    executor: Annotated[str, typer.Option(
+        help="local: a process pool on this machine; ray: each cell a Ray task (pip install "
+        "'mtirl\\[ray]'; docs/RAY.md)")] = "local",
+    address: Annotated[str | None, typer.Option(
+        help="ray: the cluster's address, host:port or auto (default: $RAY_ADDRESS, else a Ray "
+        "started on this machine)")] = None,
+    cpus_per_run: Annotated[float | None, typer.Option(
+        help="ray: CPUs each cell's task reserves (default: the cell's run.threads)")] = None,
+    transfer: Annotated[str | None, typer.Option(
+        help="ray: how results reach --out; auto: written in place by workers that share its file "
+        "system, else copied; copy: always through Ray's object store")] = None,
 ) -> None:
     """Run every cell of algorithm (or variant) x suite x seed, skipping finished cells."""
     from rich.live import Live
 
     from mtirl.matrix import (
+        Executor,
+        LocalPool,
+        MatrixInterrupted,
+        RayExecutor,
         Variant,
         cells_of,
         default_jobs,
@@ -351,9 +369,20 @@ def matrix(
                      for c in cells]
         for cell in cells:  # refuse bad names and values before anything runs
             resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides)
-        n_jobs = jobs if jobs is not None else default_jobs()
-        if n_jobs < 1:
-            raise MtirlError(f"--jobs must be >= 1, got {n_jobs}")
+        ray_only = [f for f, v in (("--address", address), ("--cpus-per-run", cpus_per_run),
+                                   ("--transfer", transfer)) if v is not None]
+        pool: Executor
+        if executor == "local":
+            if ray_only:
+                raise MtirlError(f"{', '.join(ray_only)} go with --executor ray")
+            pool = LocalPool(jobs if jobs is not None else default_jobs())
+        elif executor == "ray":
+            if jobs is not None:
+                raise MtirlError("--jobs goes with --executor local (Ray runs as many cells at once "
+                                 "as the cluster has CPUs for)")
+            pool = RayExecutor(address, cpus_per_run, transfer or "auto")
+        else:
+            raise MtirlError(f"--executor must be local or ray, got {executor!r}")
     except MtirlError as exc:
         raise _fail(exc) from None
 
@@ -368,7 +397,7 @@ def matrix(
                 f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
                 f"[red]{counts['failed']} failed[/] · "
                 + (f"[magenta]{counts['busy']} running elsewhere[/] · " if counts["busy"] else "")
-                + f"{n_jobs} jobs")
+                + pool.description)
         shown = [k for k, v in state.items() if v in ("running", "failed", "busy")][-12:]
         if not shown:
             return Group(line)
@@ -382,8 +411,18 @@ def matrix(
             state[cell.label] = "running" if kind == "start" else kind
             live.update(view())
 
-        results = run_matrix(cells, out, jobs=n_jobs, on_event=on_event)
-    write_index(out, cells, results)
+        try:
+            results = run_matrix(cells, out, executor=pool, on_event=on_event)
+        except MatrixInterrupted as stop:
+            results = stop.results
+        except MtirlError as exc:  # the executor could not start: no cell has run
+            raise _fail(exc) from None
+    finished = {r["cell"] for r in results}
+    write_index(out, [c for c in cells if c.label in finished], results)
+    if len(finished) < len(cells):
+        err_console.print(f"interrupted: {len(cells) - len(finished)} cells cancelled, finished cells "
+                          "kept; the same command goes on from there", soft_wrap=True)
+        raise typer.Exit(130)
     failed = [r for r in results if r["status"] == "failed"]
     for r in failed:
         err_console.print(f"[red]failed[/] {r['cell']}: {r['error']}", soft_wrap=True)
@@ -442,7 +481,7 @@ def main() -> None:
     try:
         app()
     except MtirlError as exc:  # anything a command did not catch itself
-        err_console.print(f"[bold red]error:[/] {exc}", highlight=False)
+        err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         sys.exit(2)
 
 

@@ -1,4 +1,8 @@
-"""Many runs: variant x suite x seed in a local process pool, one process and one folder per cell.
+"""Many runs: variant x suite x seed, one process and one folder per cell.
+
+An :class:`Executor` runs the cells: :class:`LocalPool` (the default) in a process pool on this
+machine, :class:`RayExecutor` as Ray tasks on a cluster (``mtirl[ray]``; docs/RAY.md). Both give
+the same outcomes, folders and ``matrix.json``.
 
 A variant is a named algorithm configuration (``sgail-erc`` = ``sgail`` with ``beta=0.9``). Cells
 already complete with the same resolved config are skipped; a failing cell records its error and
@@ -29,15 +33,17 @@ import fcntl
 import json
 import multiprocessing as mp
 import os
+import secrets
+import tempfile
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from mtirl.errors import ConfigError
-from mtirl.lock import RunLockedError
+from mtirl.errors import ConfigError, MtirlError
+from mtirl.lock import LOCK_NAME, RunLock, RunLockedError
 
 STATUSES = ("complete", "skipped", "failed", "busy")
 """What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder."""
@@ -141,12 +147,11 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
     The outcome's ``status`` is one of :data:`STATUSES`. A ``busy`` cell is being written by
     another process (another matrix invocation on this folder, or an ``mtirl run``): it is left
     alone, its folder untouched, and the outcome's ``note`` says who holds it."""
-    from mtirl.runner import execute, resolve, stored_config
+    from mtirl.runner import execute, stored_config
 
     path = cell_dir(out, cell)
     try:
-        spec = resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides)
-        spec = spec.with_label(cell.variant.name)
+        spec = _spec(cell)
         if is_complete(path, spec.resolved()):
             return {"cell": cell.label, "status": "skipped"}
         stored = stored_config(path)
@@ -157,53 +162,359 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         summary = execute(spec, out, resume=fresh_or_same, force=not fresh_or_same)
         return {"cell": cell.label, "status": "complete", "summary": summary}
     except RunLockedError as exc:
-        return {"cell": cell.label, "status": "busy", "note": f"running elsewhere: {exc}"}
+        return _busy(cell, exc)
     except Exception as exc:  # a cell's failure must not stop the matrix
-        path.mkdir(parents=True, exist_ok=True)
-        message = f"{type(exc).__name__}: {exc}"
-        (path / "error.txt").write_text(message + "\n\n" + traceback.format_exc())
-        return {"cell": cell.label, "status": "failed", "error": message}
+        return _failed(cell, path, exc)
+
+
+def _spec(cell: Cell) -> Any:
+    from mtirl.runner import resolve
+
+    return resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides).with_label(cell.variant.name)
+
+
+def _busy(cell: Cell, exc: RunLockedError) -> dict[str, Any]:
+    return {"cell": cell.label, "status": "busy", "note": f"running elsewhere: {exc}"}
+
+
+def _failed(cell: Cell, path: Path, exc: Exception) -> dict[str, Any]:
+    """Record `exc` (being handled) in the cell's ``error.txt``; the outcome of a failed cell."""
+    path.mkdir(parents=True, exist_ok=True)
+    message = f"{type(exc).__name__}: {exc}"
+    (path / "error.txt").write_text(message + "\n\n" + traceback.format_exc())
+    return {"cell": cell.label, "status": "failed", "error": message}
 
 
 Callback = Callable[[str, Cell, dict[str, Any] | None], None]
+"""``on_event(kind, cell, outcome)``: kind ``start`` (outcome None) when a cell is handed to a
+worker, then one of :data:`STATUSES` with the cell's outcome."""
 
 
-def run_matrix(cells: list[Cell], out: Path, *, jobs: int,
-               on_event: Callback | None = None) -> list[dict[str, Any]]:
-    """Run every cell, `jobs` at a time (jobs = 1 runs them in this process, in order)."""
-    out.mkdir(parents=True, exist_ok=True)
-    results: list[dict[str, Any]] = []
+class Executor(Protocol):
+    """Where and how the cells of a matrix run. Every executor gives each cell the outcome
+    :func:`run_cell` would give it and leaves the same files in its folder under `out`."""
 
+    description: str
+    """A few words for the live view (``4 jobs``, ``ray at head:6379``)."""
+
+    def run(self, cells: list[Cell], out: Path,
+            on_event: Callback | None = None) -> list[dict[str, Any]]:
+        """Run every cell; one outcome per cell, in the order they finished."""
+        ...
+
+
+def _emitter(on_event: Callback | None) -> Callback:
     def emit(kind: str, cell: Cell, result: dict[str, Any] | None = None) -> None:
         if on_event is not None:
             on_event(kind, cell, result)
 
-    if jobs <= 1:
-        for cell in cells:
-            emit("start", cell)
-            result = run_cell(cell, out)
-            results.append(result)
-            emit(result["status"], cell, result)
-        return results
-    ctx = mp.get_context("spawn")  # no inherited torch threads or RNG state
-    with cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        pending = {}
-        queue = list(cells)
-        while queue or pending:
-            while queue and len(pending) < jobs:
-                cell = queue.pop(0)
-                pending[pool.submit(run_cell, cell, out)] = cell
+    return emit
+
+
+class LocalPool:
+    """The cells in a pool of `jobs` fresh processes on this machine (1 = in this process, in
+    order)."""
+
+    def __init__(self, jobs: int) -> None:
+        if jobs < 1:
+            raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+        self.jobs = jobs
+        self.description = f"{jobs} jobs"
+
+    def run(self, cells: list[Cell], out: Path,
+            on_event: Callback | None = None) -> list[dict[str, Any]]:
+        out.mkdir(parents=True, exist_ok=True)
+        results: list[dict[str, Any]] = []
+        emit = _emitter(on_event)
+        if self.jobs <= 1:
+            for cell in cells:
                 emit("start", cell)
-            done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
-            for fut in done:
-                cell = pending.pop(fut)
-                try:
-                    result = fut.result()
-                except BaseException as exc:  # the worker process itself died
-                    result = {"cell": cell.label, "status": "failed", "error": f"worker died: {exc}"}
+                result = run_cell(cell, out)
                 results.append(result)
                 emit(result["status"], cell, result)
-    return results
+            return results
+        ctx = mp.get_context("spawn")  # no inherited torch threads or RNG state
+        with cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx) as pool:
+            pending = {}
+            queue = list(cells)
+            while queue or pending:
+                while queue and len(pending) < self.jobs:
+                    cell = queue.pop(0)
+                    pending[pool.submit(run_cell, cell, out)] = cell
+                    emit("start", cell)
+                done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                for fut in done:
+                    cell = pending.pop(fut)
+                    try:
+                        result = fut.result()
+                    except BaseException as exc:  # the worker process itself died
+                        result = {"cell": cell.label, "status": "failed",
+                                  "error": f"worker died: {exc}"}
+                    results.append(result)
+                    emit(result["status"], cell, result)
+        return results
+
+
+# -- Ray ----------------------------------------------------------------------------------------
+
+RAY_MISSING = "--executor ray needs Ray, which is not installed: pip install 'mtirl[ray]'"
+_NOT_SHARED = "not-shared"
+_MARKER_PREFIX = ".ray-marker-"
+
+
+class MatrixInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a matrix: the outstanding cells were cancelled; `results` holds the
+    outcomes of the cells that had finished."""
+
+    def __init__(self, results: list[dict[str, Any]], cancelled: int) -> None:
+        super().__init__(f"{cancelled} cells cancelled")
+        self.results, self.cancelled = results, cancelled
+
+
+def _folder_files(path: Path) -> dict[str, bytes]:
+    """The cell folder's own files (config, metrics, timing, summary, recordings, checkpoint,
+    error.txt), without its lock; sub-folders (a retrain's) stay where they are."""
+    if not path.is_dir():
+        return {}
+    return {p.name: p.read_bytes() for p in sorted(path.iterdir())
+            if p.is_file() and not p.is_symlink() and p.name != LOCK_NAME}
+
+
+def _replace_files(path: Path, files: Mapping[str, bytes], before: set[str]) -> None:
+    """Make the folder's own files `files`: each written whole and then moved into place, and
+    those of `before` that the run removed deleted."""
+    path.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        if Path(name).name != name or name in ("", ".", "..", LOCK_NAME):
+            raise MtirlError(f"a Ray worker returned a bad file name {name!r} for {path}")
+        tmp = path / f".{name}.{os.getpid()}.tmp"
+        tmp.write_bytes(data)
+        os.replace(tmp, path / name)
+    for name in before - set(files):
+        (path / name).unlink(missing_ok=True)
+
+
+def _relocate(summary: dict[str, Any], path: Path) -> dict[str, Any]:
+    """A summary written in a worker's temporary folder, pointing at the driver's folder."""
+    if "run_dir" in summary:
+        summary = {**summary, "run_dir": str(path), "recording": str(path / "recording.rrd")}
+    return summary
+
+
+def ray_cell(cell: Cell, out: str, marker: tuple[str, str] | None,
+             files: Mapping[str, bytes] | None) -> dict[str, Any]:
+    """One cell as a Ray task, on whichever node Ray chose.
+
+    With `marker` (file name, token) the driver hopes that `out` is on a file system this worker
+    shares: if the marker file is there with the token, the cell runs in place, exactly as
+    :func:`run_cell`; if not, nothing runs and ``{"status": "not-shared"}`` comes back. Without
+    it the cell runs in a temporary folder seeded with `files` (the driver's copy of the cell
+    folder, so an interrupted cell resumes) and the folder's files come back as bytes."""
+    if marker is not None:
+        try:
+            shared = (Path(out) / marker[0]).read_text() == marker[1]
+        except OSError:
+            shared = False
+        if not shared:
+            return {"status": _NOT_SHARED}
+        return {"result": run_cell(cell, Path(out))}
+    target = cell_dir(Path(out), cell)
+    with tempfile.TemporaryDirectory(prefix="mtirl-cell-") as tmp:
+        path = cell_dir(Path(tmp), cell)
+        path.mkdir(parents=True)
+        for name, data in (files or {}).items():
+            (path / name).write_bytes(data)
+        result = run_cell(cell, Path(tmp))
+        if "summary.json" in (back := _folder_files(path)):
+            back["summary.json"] = (json.dumps(_relocate(json.loads(back["summary.json"]), target),
+                                               indent=2) + "\n").encode()
+    if "summary" in result:
+        result = {**result, "summary": _relocate(result["summary"], target)}
+    return {"result": result, "files": back}
+
+
+@dataclass
+class _InFlight:
+    cell: Cell
+    cpus: float
+    lock: RunLock | None = None
+    """Held by the driver while a cell runs away from its folder (copy), so that other
+    invocations find it busy."""
+    shipped: set[str] = field(default_factory=set)
+
+
+class RayExecutor:
+    """Each cell a Ray task (in a fresh worker process, ``num_cpus`` = `cpus_per_run`, or the
+    cell's ``run.threads`` when None) on the cluster at `address` (None: ``$RAY_ADDRESS``, else a
+    Ray started on this machine for the matrix), as many at once as the cluster has CPUs.
+
+    Results reach `out` one of two ways (`transfer`): ``auto`` writes a marker file into `out`
+    and lets a worker that sees it (a shared file system) write the cell in place; should a
+    worker not see it, this and every later cell is sent the ``copy`` way, which runs the cell in
+    the worker's temporary folder and returns its files through the object store. In the copy
+    way the driver decides skips from its own folder, ships the folder to the worker (an
+    interrupted cell resumes there) and holds the folder's lock while the cell is away."""
+
+    def __init__(self, address: str | None = None, cpus_per_run: float | None = None,
+                 transfer: str = "auto", grace_s: float = 30.0) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise MtirlError(RAY_MISSING) from None
+        if cpus_per_run is not None and not cpus_per_run > 0:
+            raise ConfigError(f"--cpus-per-run must be > 0, got {cpus_per_run}")
+        if transfer not in ("auto", "copy"):
+            raise ConfigError(f"--transfer must be auto or copy, got {transfer!r}")
+        self._ray = ray
+        self.address, self.cpus_per_run, self.transfer = address, cpus_per_run, transfer
+        self.grace_s = grace_s
+        """How long cancelled runs get to write their checkpoint and summary after Ctrl-C."""
+        where = address or os.environ.get("RAY_ADDRESS")
+        self.description = f"ray at {where}" if where else "ray on this machine"
+
+    def _connect(self) -> bool:
+        """Connect (or start a local Ray); True when this call did, so that run() shuts it."""
+        ray = self._ray
+        if ray.is_initialized():
+            return False
+        quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "WARNING"}
+        if self.address is None and not os.environ.get("RAY_ADDRESS"):
+            quiet["include_dashboard"] = False  # only for a Ray this call starts
+        try:
+            ray.init(address=self.address, **quiet)
+        except Exception as exc:
+            where = f"the Ray cluster at {self.address}" if self.address else "Ray"
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise MtirlError(f"could not start or reach {where}: {first}") from None
+        return True
+
+    def run(self, cells: list[Cell], out: Path,
+            on_event: Callback | None = None) -> list[dict[str, Any]]:
+        ray = self._ray
+        out.mkdir(parents=True, exist_ok=True)
+        out = out.resolve()  # the workers' working folder is not ours
+        emit = _emitter(on_event)
+        task = ray.remote(max_calls=1, max_retries=0)(ray_cell)  # a fresh process for each cell
+        marker: tuple[str, str] | None = None
+        if self.transfer == "auto":
+            marker = (f"{_MARKER_PREFIX}{secrets.token_hex(8)}", secrets.token_hex(16))
+        connected = started = False  # connected on the first cell to run: a rerun may need none
+        results: list[dict[str, Any]] = []
+        pending: dict[Any, _InFlight] = {}
+        queue = list(cells)
+
+        def finish(cell: Cell, result: dict[str, Any]) -> None:
+            results.append(result)
+            emit(result["status"], cell, result)
+
+        specs: dict[str, Any] = {}
+
+        def spec_of(cell: Cell) -> Any:
+            if cell.label not in specs:
+                specs[cell.label] = _spec(cell)
+            return specs[cell.label]
+
+        def cpus(cell: Cell) -> float:
+            if self.cpus_per_run is not None:
+                return self.cpus_per_run
+            try:
+                return spec_of(cell).run.threads
+            except Exception:  # submit records the error
+                return 1
+
+        def submit(cell: Cell) -> float:
+            """Hand `cell` to Ray unless it is done or busy; the CPUs it took."""
+            nonlocal connected, started
+            path = cell_dir(out, cell)
+            emit("start", cell)
+            try:
+                if is_complete(path, spec_of(cell).resolved()):
+                    finish(cell, {"cell": cell.label, "status": "skipped"})
+                    return 0
+            except Exception as exc:
+                finish(cell, _failed(cell, path, exc))
+                return 0
+            if not connected:
+                started, connected = self._connect(), True
+            job = _InFlight(cell, cpus(cell))
+            files = None
+            if marker is None:
+                job.lock = RunLock(path)
+                try:
+                    job.lock.acquire()
+                except RunLockedError as exc:
+                    finish(cell, _busy(cell, exc))
+                    return 0
+                files = _folder_files(path)
+                job.shipped = set(files)
+            pending[task.options(num_cpus=job.cpus).remote(cell, str(out), marker, files)] = job
+            return job.cpus
+
+        def collect(ref: Any) -> None:
+            nonlocal marker
+            job = pending.pop(ref)
+            path = cell_dir(out, job.cell)
+            try:
+                reply = ray.get(ref)
+                if reply.get("status") == _NOT_SHARED:
+                    if marker is not None:
+                        (out / marker[0]).unlink(missing_ok=True)
+                        marker = None
+                    queue.insert(0, job.cell)
+                    return
+                if "files" in reply:
+                    _replace_files(path, reply["files"], job.shipped)
+                result = reply["result"]
+            except Exception as exc:  # the task itself failed: the worker died, mtirl missing
+                text = str(exc).strip().splitlines()
+                result = {"cell": job.cell.label, "status": "failed",
+                          "error": f"ray task failed: {text[-1] if text else type(exc).__name__}"}
+            finally:
+                if job.lock is not None:
+                    job.lock.release()
+            finish(job.cell, result)
+
+        try:
+            if marker is not None:
+                (out / marker[0]).write_text(marker[1])
+            while queue or pending:
+                # no more in flight than the cluster has CPUs for: "start" then means running
+                free = (ray.cluster_resources().get("CPU", 0.0) if connected else 0.0) \
+                    - sum(j.cpus for j in pending.values())
+                while queue and (not pending or free >= cpus(queue[0])):
+                    free -= submit(queue.pop(0))
+                if not pending:
+                    continue
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                for ref in done:
+                    collect(ref)
+        except KeyboardInterrupt:
+            cancelled = len(pending) + len(queue)
+            for ref in pending:
+                ray.cancel(ref)  # a KeyboardInterrupt in the task: the run checkpoints and stops
+            if pending:
+                ray.wait(list(pending), num_returns=len(pending), timeout=self.grace_s)
+            for job in pending.values():
+                if job.lock is not None:
+                    job.lock.release()
+            raise MatrixInterrupted(results, cancelled) from None
+        finally:
+            if marker is not None:
+                (out / marker[0]).unlink(missing_ok=True)
+            if started:
+                ray.shutdown()
+        return results
+
+
+def run_matrix(cells: list[Cell], out: Path, *, jobs: int | None = None,
+               executor: Executor | None = None,
+               on_event: Callback | None = None) -> list[dict[str, Any]]:
+    """Run every cell with `executor`, by default ``LocalPool(jobs)`` (jobs: one per core)."""
+    if executor is not None and jobs is not None:
+        raise ConfigError("give jobs or an executor, not both")
+    if executor is None:
+        executor = LocalPool(jobs if jobs is not None else default_jobs())
+    return executor.run(cells, out, on_event)
 
 
 def default_jobs() -> int:
@@ -224,8 +535,6 @@ def _index_lock(out: Path) -> Iterator[None]:
 def _holder_alive(path: Path) -> bool:
     """Whether the pid in `path`'s lock file is a live process. Read, never locked: taking the
     lock to test it would make a process starting that cell at the same instant find it busy."""
-    from mtirl.lock import LOCK_NAME
-
     try:
         pid = int((path / LOCK_NAME).read_text().strip())
     except (OSError, ValueError):
@@ -289,5 +598,5 @@ def write_index(out: Path, cells: list[Cell], results: list[dict[str, Any]]) -> 
         os.replace(tmp, index_path)  # a reader never sees half a file
 
 
-__all__ = ["STATUSES", "Cell", "Variant", "cells_of", "load_matrix_file", "parse_seeds",
-           "run_matrix", "write_index"]
+__all__ = ["STATUSES", "Cell", "Executor", "LocalPool", "MatrixInterrupted", "RayExecutor", "Variant",
+           "cells_of", "load_matrix_file", "parse_seeds", "run_matrix", "write_index"]
