@@ -405,12 +405,10 @@ class PerTask(Algorithm):
         return self._policy
 
     def reward(self, obs, actions, next_obs, done, context, *, absorbing=None, next_absorbing=None):
-        none = torch.zeros(obs.shape[0], dtype=torch.bool)
-        absorbing = none if absorbing is None else absorbing
-        next_absorbing = none if next_absorbing is None else next_absorbing
+        st = steps_of(obs, actions, next_obs, done, context, absorbing, next_absorbing)
         return route(context, self.models, lambda m, i: m.reward(
-            obs[i], actions[i], next_obs[i], done[i], torch.ones(len(i), 1),
-            absorbing=absorbing[i], next_absorbing=next_absorbing[i]))
+            st.obs[i], st.actions[i], st.next_obs[i], st.done[i], torch.ones(len(i), 1),
+            absorbing=st.absorbing[i], next_absorbing=st.next_absorbing[i]))
 
     def value(self, obs, context):
         return route(context, self.models, lambda m, i: m.value(obs[i], torch.ones(len(i), 1)))

@@ -155,8 +155,7 @@ def run(
     latest: dict[str, Any] = {}
 
     def scores() -> str:
-        return "  ".join(f"{n} {round(latest[f'eval/{n}/success'] * trials)}/{trials}"
-                         for n in names if f"eval/{n}/success" in latest)
+        return task_scores(latest, names, trials)
 
     if console.is_terminal:
         columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
@@ -200,6 +199,12 @@ def run(
 CACHE_WHERE = "($MTIRL_CACHE, default ~/.cache/mtirl)"
 CACHE_NOTE = (f"(demonstrations are cached in {CACHE_WHERE[1:-1]}; "
               "--set run.demo_file=PATH uses your own)")
+
+
+def task_scores(row: dict[str, Any], names: list[str], trials: int) -> str:
+    """``bottom_left 12/40  top_right 30/40``: each task's greedy successes in `row`."""
+    return "  ".join(f"{n} {round(row[f'eval/{n}/success'] * trials)}/{trials}"
+                     for n in names if f"eval/{n}/success" in row)
 
 
 def progress_line(it: int, total: int, row: dict[str, Any], scores: str) -> str:
@@ -287,9 +292,8 @@ def retrain(
 
     def on_iteration(it: int, row: dict[str, Any]) -> None:
         if f"eval/{names[0]}/success" in row:
-            scores = "  ".join(f"{n} {round(row[f'eval/{n}/success'] * trials)}/{trials}"
-                               for n in names if f"eval/{n}/success" in row)
-            console.print(progress_line(it, total, row, scores), highlight=False, soft_wrap=True)
+            console.print(progress_line(it, total, row, task_scores(row, names, trials)),
+                          highlight=False, soft_wrap=True)
 
     try:
         summary = execute_retrain(spec, force=force, progress=on_iteration)

@@ -306,10 +306,11 @@ def evaluators(setup: EvalSetup, algo: Algorithm) -> list[Evaluator]:
         out.append(ValueMaps(setup))
     if setup.suite.can_render:
         out.append(RenderedEpisodes(setup))
-    if algo.learns_reward and setup.suite.spec.discrete and setup.suite.tabular() is not None:
+    table = setup.suite.tabular() if algo.learns_reward and setup.suite.spec.discrete else None
+    if table is not None:
         from mtirl.reward_metrics import RewardRecovery
 
-        out.append(RewardRecovery(setup))
+        out.append(RewardRecovery(setup, table))
     return out + list(setup.suite.evaluators(setup)) + list(algo.evaluators(setup))
 
 

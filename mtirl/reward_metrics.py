@@ -32,6 +32,7 @@ or for latent-code methods the code assigned to the task).
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -103,17 +104,16 @@ def learned_reward(algo: Algorithm, table: TabularMDP, task: int,
 
     Transitions are presented as training shows them in absorbing mode: nothing is done, and s'
     is the absorbing state after the step that ends the episode."""
+    if not algo.spec.discrete:
+        raise ValueError("tabular reward measures need a discrete action space")
     s, a = table.n_states, table.n_actions
     obs = torch.as_tensor(table.obs, dtype=torch.float32)
     absorbing = torch.as_tensor(table.absorbing)
     si, ai, ni = (t.reshape(-1) for t in torch.meshgrid(torch.arange(s), torch.arange(a),
                                                         torch.arange(s), indexing="ij"))
-    actions = ai if algo.spec.discrete else None
-    if actions is None:
-        raise ValueError("tabular reward measures need a discrete action space")
     n = len(si)
     context = task_context(algo, task, n, assignment)
-    r = algo.reward(obs[si], actions, obs[ni], torch.zeros(n, dtype=torch.bool), context,
+    r = algo.reward(obs[si], ai, obs[ni], torch.zeros(n, dtype=torch.bool), context,
                     absorbing=absorbing[si], next_absorbing=absorbing[ni])
     return r.reshape(s, a, s).double().numpy()
 
@@ -144,35 +144,64 @@ def policy_success(algo: Algorithm, table: TabularMDP, task: int, horizon: int,
     return success_from_every_start(table, task, policy, horizon)
 
 
-def reward_report(algo: Algorithm, suite: Suite, gamma: float,
-                  assignment: list[int] | None = None,
-                  variants: Mapping[str, Suite] | None = None) -> dict[str, float]:
+@dataclass(frozen=True)
+class Reference:
+    """What the measures compare a learned reward with, computed once per run: the suite's table,
+    each task's true reward and coverage on it, and the transfer variants' tables."""
+
+    table: TabularMDP
+    task_names: tuple[str, ...]
+    horizon: int
+    truth: tuple[np.ndarray, ...]
+    """Each task's true reward [S, A, S]."""
+    weights: tuple[np.ndarray, ...]
+    """Each task's coverage weights [S, A, S]."""
+    variants: Mapping[str, TabularMDP]
+
+
+def reference(suite: Suite, variants: Mapping[str, Suite] | None = None,
+              table: TabularMDP | None = None) -> Reference | None:
+    """The :class:`Reference` of `suite` (None without a table); `table` saves building it
+    again where the caller has it."""
+    table = table if table is not None else suite.tabular()
+    if table is None:
+        return None
+    others = {name: v.tabular() for name, v in (variants or {}).items()}
+    tasks = range(table.n_tasks)
+    return Reference(table, tuple(t.name for t in suite.spec.tasks), suite.spec.horizon,
+                     tuple(true_reward(table, k) for k in tasks),
+                     tuple(coverage_weights(table, k) for k in tasks),
+                     {name: other for name, other in others.items() if other is not None})
+
+
+def measure(algo: Algorithm, ref: Reference, gamma: float,
+            assignment: list[int] | None = None) -> dict[str, float]:
     """Every measure for every task: ``eval/<task>/reward_epic``, ``reward_pearson``,
     ``reward_vi_success`` and, per transfer variant V, ``reward_vi_success_V`` and
     ``policy_success_V``."""
-    table = suite.tabular()
-    if table is None:
-        return {}
-    horizon = suite.spec.horizon
     out: dict[str, float] = {}
-    others = {name: v.tabular() for name, v in (variants or {}).items()}
-    for t in suite.spec.tasks:
-        r = learned_reward(algo, table, t.index, assignment)
-        w = coverage_weights(table, t.index)
-        truth = true_reward(table, t.index)
-        out[f"eval/{t.name}/reward_epic"] = epic_distance(r, truth, gamma, w)
-        out[f"eval/{t.name}/reward_pearson"] = pearson_distance(r, truth, w)
-        out[f"eval/{t.name}/reward_vi_success"] = value_iteration_success(r, table, t.index,
-                                                                          gamma, horizon)
-        for name, other in others.items():
-            if other is None:
-                continue
-            r_other = learned_reward(algo, other, t.index, assignment)
-            out[f"eval/{t.name}/reward_vi_success_{name}"] = value_iteration_success(
-                r_other, other, t.index, gamma, horizon)
-            out[f"eval/{t.name}/policy_success_{name}"] = policy_success(
-                algo, other, t.index, horizon, assignment)
+    table, horizon = ref.table, ref.horizon
+    for k, name in enumerate(ref.task_names):
+        r = learned_reward(algo, table, k, assignment)
+        out[f"eval/{name}/reward_epic"] = epic_distance(r, ref.truth[k], gamma, ref.weights[k])
+        out[f"eval/{name}/reward_pearson"] = pearson_distance(r, ref.truth[k], ref.weights[k])
+        out[f"eval/{name}/reward_vi_success"] = value_iteration_success(r, table, k, gamma,
+                                                                        horizon)
+        for variant, other in ref.variants.items():
+            r_other = learned_reward(algo, other, k, assignment)
+            out[f"eval/{name}/reward_vi_success_{variant}"] = value_iteration_success(
+                r_other, other, k, gamma, horizon)
+            out[f"eval/{name}/policy_success_{variant}"] = policy_success(
+                algo, other, k, horizon, assignment)
     return out
+
+
+def reward_report(algo: Algorithm, suite: Suite, gamma: float,
+                  assignment: list[int] | None = None,
+                  variants: Mapping[str, Suite] | None = None) -> dict[str, float]:
+    """:func:`measure` against `suite` and its `variants` ({} without a table)."""
+    ref = reference(suite, variants)
+    return {} if ref is None else measure(algo, ref, gamma, assignment)
 
 
 class RewardRecovery:
@@ -180,15 +209,18 @@ class RewardRecovery:
     (suites with a table, algorithms that learn a reward); discount ``gamma`` = 0.95, the
     S-GAIL paper's. Its metrics join the row and the run's final results."""
 
-    def __init__(self, setup: EvalSetup, gamma: float = 0.95) -> None:
+    def __init__(self, setup: EvalSetup, table: TabularMDP | None = None,
+                 gamma: float = 0.95) -> None:
         self.setup = setup
         self.gamma = gamma
-        self.variants = setup.suite.transfer_variants()
+        ref = reference(setup.suite, setup.suite.transfer_variants(), table)
+        if ref is None:
+            raise ValueError(f"suite {setup.suite.spec.name!r} has no tabular MDP to measure on")
+        self.reference = ref
 
     def on_iteration(self, state: LoopState, algo: Algorithm, sink: Sink) -> dict[str, float]:
         if not self.setup.due(self.setup.run.reward_every, state.iteration):
             return {}
-        metrics = reward_report(algo, self.setup.suite, self.gamma, state.assignment,
-                                self.variants)
+        metrics = measure(algo, self.reference, self.gamma, state.assignment)
         state.final_eval = {**state.final_eval, **metrics}
         return metrics

@@ -271,12 +271,13 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
     spec = suite_obj.spec
     checks = _Checks(f"algorithm {getattr(cls, '__name__', cls)}")
     demos = make_demos(suite_obj, 3, seed=seed, terminal="absorbing")
+    table = suite_obj.tabular()
 
     def build(s: int) -> Algorithm:
         _require(hasattr(cls, "Config") and dataclasses.is_dataclass(cls.Config),
                  "Algorithm.Config must be a dataclass")
         _require(cls.Config.__dataclass_params__.frozen, "Config must be frozen")
-        return cls(AlgorithmContext(spec, s, iterations + 2, tabular=suite_obj.tabular()), cls.Config())
+        return cls(AlgorithmContext(spec, s, iterations + 2, tabular=table), cls.Config())
 
     def rollouts(algo: Algorithm, s: int) -> Trajectories | None:
         if not algo.uses_rollouts:
