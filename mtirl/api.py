@@ -425,7 +425,8 @@ class Suite(abc.ABC):
         its slot ignores actions until the next ``reset``. It has an attribute ``task_ids``
         (int64 [num_envs]); ``info["success"]`` (bool [num_envs]) says whether each episode has
         achieved its task so far. Observations are float32. A suite with a :meth:`scene` also
-        gives ``info["position"]`` (float [num_envs, 2]), the positions drawn in the scene; for
+        gives ``info["position"]`` (float [num_envs, 2], or [num_envs, 3] with a height that
+        :meth:`episode_metrics` may use), whose x and y are drawn in the scene; for
         other suites it is optional. Rewards are the suite's true reward.
         """
 
@@ -455,7 +456,7 @@ class Suite(abc.ABC):
     def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
                         task: np.ndarray) -> dict[str, np.ndarray]:
         """Extra per-episode evaluation numbers (name -> float [N]) from the drawn positions
-        [T+1, N, 2] (None when the environment gives no ``info["position"]``), episode lengths
+        [T+1, N, 2 or 3] (None when the environment gives no ``info["position"]``), episode lengths
         [N] and tasks [N]; reported as ``eval/<task>/<name>``."""
         return {}
 
@@ -474,6 +475,14 @@ class Suite(abc.ABC):
     def tabular(self) -> TabularMDP | None:
         """The suite's finite MDP with its true rewards, or None (continuous suites)."""
         return None
+
+    def versions(self) -> dict[str, str]:
+        """Versions of the simulators the suite's trajectories depend on (``{"mujoco": "3.3.0"}``).
+
+        Part of the demonstration cache key: the same expert actions give different observations
+        under another MuJoCo, so demonstrations cached under one version are never reused under
+        another. Empty (the default) for suites simulated in pure Python."""
+        return {}
 
     def transfer_variants(self) -> dict[str, Suite]:
         """Suites with the same tasks and observations but dynamics the demonstrator never saw

@@ -26,8 +26,12 @@ def cache_dir() -> Path:
 
 
 def demo_key(suite: Suite, per_task: int, seed: int, terminal: str) -> dict[str, Any]:
-    return {"format": FORMAT, "suite": suite.spec.name, "suite_config": to_dict(suite.config),
-            "per_task": per_task, "seed": seed, "terminal": terminal}
+    key = {"format": FORMAT, "suite": suite.spec.name, "suite_config": to_dict(suite.config),
+           "per_task": per_task, "seed": seed, "terminal": terminal}
+    versions = suite.versions()
+    if versions:  # absent for pure-Python suites, whose cache names stay as they were
+        key["versions"] = dict(versions)
+    return key
 
 
 def demo_path(suite: Suite, per_task: int, seed: int, terminal: str) -> Path:

@@ -76,7 +76,7 @@ class Evaluation:
     task: np.ndarray
     """int [N] task of each greedy evaluation episode (for drawing)."""
     positions: np.ndarray | None
-    """float [T+1, N, 2] positions along each greedy episode (None without info["position"])."""
+    """float [T+1, N, 2 or 3] positions along each greedy episode (None without info["position"])."""
     length: np.ndarray
     success: np.ndarray
     assignment: list[int] | None = None

@@ -119,9 +119,10 @@ class Recorder:
 
     def rollouts(self, task_ids: np.ndarray, positions: np.ndarray, lengths: np.ndarray,
                  success: np.ndarray) -> None:
-        """positions [T+1, N, 2]; episode i drawn up to its length; failures drawn faded."""
+        """positions [T+1, N, 2 or 3] (x and y are drawn); episode i drawn up to its length;
+        failures drawn faded."""
         width = self.scene.line_radius if self.scene is not None else 0.06
-        positions = _screen(positions)
+        positions = _screen(positions[..., :2])
         for task in self.spec.tasks:
             idx = np.flatnonzero(task_ids == task.index)
             strips = [positions[: lengths[i] + 1, i] for i in idx]

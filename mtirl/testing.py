@@ -256,8 +256,9 @@ def _info_keys(info: Any, n: int, needs_position: bool) -> None:
     if needs_position:
         _require("position" in info, "info['position'] is required when scene() is not None")
     if "position" in info:
-        _require(np.shape(info["position"]) == (n, 2),
-                 f"info['position'] has shape {np.shape(info['position'])}, expected ({n}, 2)")
+        _require(np.shape(info["position"]) in ((n, 2), (n, 3)),
+                 f"info['position'] has shape {np.shape(info['position'])}, expected ({n}, 2) "
+                 f"or ({n}, 3)")
 
 
 def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | str = "grid2",

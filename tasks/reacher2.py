@@ -307,6 +307,11 @@ class Reacher2(Suite):
         return {"horizon": c.horizon, "success_radius": c.success_radius,
                 "theta1_range": (c.theta1_low, c.theta1_high), "velocity_scale": c.velocity_scale}
 
+    def versions(self) -> dict[str, str]:
+        import mujoco
+
+        return {"mujoco": mujoco.__version__}
+
     def make_env(self, envs_per_task: int, seed: int) -> Reacher2VectorEnv:
         env = Reacher2VectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task), **self._kwargs())
         env.reset(seed=seed)

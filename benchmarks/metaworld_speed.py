@@ -1,0 +1,104 @@
+"""Throughput of the Meta-World suites: raw environment steps per second and S-GAIL's training
+throughput, with the environments stepped in this process and in two worker processes.
+
+    python benchmarks/metaworld_speed.py [--repeats 5] [--iterations 5] [--out results/bench]
+
+Everything is measured in this one invocation, one thing at a time, so ratios compare like with
+like on a shared machine. Raw: 16 slots per task (the suites' training batch), random actions,
+wall time of `--steps` lock-step steps after a reset (slots that finish stop stepping; counted
+are the steps actually taken); median of `repeats`. Training: wall time of the collect and update
+phases of a default S-GAIL run of `iterations` iterations (no evaluation, no recording) divided
+into its environment steps; median of `repeats` runs. Writes ``metaworld_speed.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from common import machine, spread
+
+from mtirl import registry
+from mtirl.runner import execute, resolve
+
+SUITES = ("mw-reach2", "mw-push2", "mw-mt10")
+
+
+def raw_rate(suite_name: str, workers: int, steps: int) -> float:
+    cls = registry.load_suite(suite_name)
+    suite = cls(cls.Config(workers=workers))
+    env = suite.make_env(16, seed=0)
+    rng = np.random.default_rng(0)
+    try:
+        env.reset(seed=1)
+        taken = 0
+        running = np.ones(env.num_envs, dtype=bool)
+        start = time.perf_counter()
+        for _ in range(steps):
+            _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, (env.num_envs, 4)).astype(np.float32))
+            taken += int(running.sum())
+            running &= ~(term | trunc)
+        return taken / (time.perf_counter() - start)
+    finally:
+        env.close()
+
+
+def training_rate(suite_name: str, workers: int, iterations: int) -> float:
+    overrides = {"suite.workers": str(workers), "run.eval_every": str(10 * iterations),
+                 "run.sinks": "", "run.render_every": str(10 * iterations)}
+    with tempfile.TemporaryDirectory() as tmp:
+        # the last iteration always evaluates: its time is excluded (collect + update only)
+        summary = execute(resolve("sgail", suite_name, 0, overrides, iterations=iterations),
+                          Path(tmp), force=True)
+    phases = summary["phase_seconds"]
+    return summary["env_steps"] / (phases["collect"] + phases["update"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=150)
+    ap.add_argument("--suites", default=",".join(SUITES))
+    ap.add_argument("--out", type=Path, default=Path("results/bench"))
+    args = ap.parse_args()
+    result = {"machine": machine(), "repeats": args.repeats, "iterations": args.iterations,
+              "steps": args.steps, "suites": {}}
+    for name in args.suites.split(","):
+        row = {}
+        for workers in (0, 2):
+            raw = [raw_rate(name, workers, args.steps) for _ in range(args.repeats)]
+            train = [training_rate(name, workers, args.iterations) for _ in range(args.repeats)]
+            row[f"workers{workers}"] = {"raw": spread(raw), "training": spread(train)}
+            print(f"{name} workers={workers}: raw {spread(raw)['median']:.0f}/s, "
+                  f"training {spread(train)['median']:.0f}/s", flush=True)
+        result["suites"][name] = row
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "metaworld_speed.json").write_text(json.dumps(result, indent=2) + "\n")
+
+    def cell(d: dict[str, float]) -> str:
+        return f"{d['median']:,.0f} ({d['min']:,.0f}-{d['max']:,.0f})"
+
+    lines = ["# Meta-World suites: environment steps per second", "",
+             f"`python benchmarks/metaworld_speed.py --repeats {args.repeats} --iterations "
+             f"{args.iterations}`; {machine()['cpus']} CPUs, torch threads 1. Median (min-max) of "
+             f"{args.repeats}. Raw: 16 slots per task, random actions, {args.steps} lock-step steps "
+             "after a reset. Training: a default S-GAIL run's environment steps over its collect + "
+             f"update seconds ({args.iterations} iterations).", "",
+             "| suite | raw, 1 process | raw, 2 workers | ratio | training, 1 process | training, "
+             "2 workers | ratio |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, row in result["suites"].items():
+        a, b = row["workers0"], row["workers2"]
+        lines.append(f"| {name} | {cell(a['raw'])} | {cell(b['raw'])} | "
+                     f"{b['raw']['median'] / a['raw']['median']:.2f} | {cell(a['training'])} | "
+                     f"{cell(b['training'])} | "
+                     f"{b['training']['median'] / a['training']['median']:.2f} |")
+    (args.out / "metaworld_speed.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,478 @@
+"""Meta-World suites: multitask goals for the Sawyer arm, with Meta-World's own scripted experts.
+
+Three suites, each a family of tasks on Meta-World's (v3) MuJoCo Sawyer environments with every
+task's configuration fixed, so that only the task variable c says which goal to pursue:
+
+- ``mw-reach2``: reach-v3, the hand to (-0.3, 0.75, 0.2) (task ``left``) or (0.3, 0.75, 0.2)
+  (``right``).
+- ``mw-push2``: push-v3, the puck from (0, 0.6, 0.02) to (-0.2, 0.8, 0.02) (``left``) or
+  (0.2, 0.8, 0.02) (``right``).
+- ``mw-mt10``: the ten MT10 environments as ten tasks (c = which environment), each with its
+  default configuration: the centre of the environment's own random range of object and goal
+  positions (Meta-World draws them uniformly from that range; here they are fixed).
+
+Observation: Meta-World's 39 numbers without the goal ``[36:39]`` (the task variable alone names
+it, as in reacher2), cast to float32: hand xyz, gripper opening, the objects' positions and
+quaternions, and the same 18 numbers of the previous step. Action: Meta-World's 4 numbers in
+[-1, 1] (hand displacement xyz, gripper).
+
+Starts. With the configuration frozen, Meta-World's resets are deterministic (``reset(seed=)`` is
+ignored), so the variety comes from this suite's own seeded random stream: the hand's start moves
+by up to +-``hand_jitter_x`` in x and +-``hand_jitter_yz`` in y and z, and where the object is
+not itself what defines the goal (reach, push, pick-place, peg-insert-side) the object's xy by up
+to +-``object_jitter``.
+
+Success is Meta-World's own ``info["success"]`` reached at any step (the push expert reaches the
+goal in every episode, but the puck sometimes slides off afterwards); the episode terminates on
+success (absorbing state after it) or is truncated at the horizon. The true reward is
+Meta-World's (its v2 reward, 0..10 per step).
+
+The experts are Meta-World's scripted policies (``SawyerReachV3Policy`` and so on), given the
+task's true goal in the observation slot this suite removes.
+
+Rollout views are top-down: ``info["position"]`` is the point that must reach the goal (the
+tool centre for reach, the object otherwise; xyz, of which xy is drawn) over every task's goal;
+episode metrics are that point's final and minimum distance to the goal (3-D, the distance
+Meta-World's success tests).
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import os
+import pickle
+import sys
+import warnings
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, register_task_envs
+from mtirl.config import param
+from mtirl.errors import MtirlError
+from mtirl.vector import WorkerVectorEnv
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
+    os.environ["MUJOCO_GL"] = "egl"  # offscreen rendering without a display
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    import metaworld  # noqa: F401  (registers Meta-World's own gymnasium ids)
+    import metaworld.policies as mw_policies
+    import mujoco
+    from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+    from metaworld.types import Task
+
+OBS_DIM = 36
+"""Meta-World's 39 observation numbers less the goal's three."""
+MIN_OBJECT_GOAL_XY = 0.15
+"""reach-v3, push-v3 and pick-place-v3 redraw their configuration until the object is at least
+this far (xy) from the goal; with the configuration frozen their ``reset()`` would loop forever."""
+_REDRAWING = ("reach-v3", "push-v3", "pick-place-v3")
+
+
+@dataclass(frozen=True)
+class SawyerTask:
+    """One task: a Meta-World environment with its configuration vector fixed.
+
+    Attributes:
+        env_name: Meta-World's name (``reach-v3``).
+        rand_vec: the environment's configuration vector (object and goal positions, in
+            Meta-World's per-environment layout).
+        object_jitter: which entries of `rand_vec` the start jitter moves (1 = by up to
+            +-``object_jitter``, 0 = fixed).
+        point: what must reach the goal, drawn and measured: ``tcp`` (the hand's tool centre) or
+            ``object`` (the first object's position).
+        policy: the class name of Meta-World's scripted expert for it.
+    """
+
+    env_name: str
+    rand_vec: tuple[float, ...]
+    object_jitter: tuple[float, ...]
+    point: str
+    policy: str
+
+
+_OBJ_XY = (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+_FIXED3 = (0.0, 0.0, 0.0)
+
+
+def _centre(env_name: str) -> tuple[float, ...]:
+    space = ALL_V3_ENVIRONMENTS[env_name]()._random_reset_space
+    return tuple(float(v) for v in (space.low + space.high) / 2)
+
+
+REACH2 = (SawyerTask("reach-v3", (0.0, 0.6, 0.02, -0.3, 0.75, 0.2), _OBJ_XY, "tcp", "SawyerReachV3Policy"),
+          SawyerTask("reach-v3", (0.0, 0.6, 0.02, 0.3, 0.75, 0.2), _OBJ_XY, "tcp", "SawyerReachV3Policy"))
+PUSH2 = (SawyerTask("push-v3", (0.0, 0.6, 0.02, -0.2, 0.8, 0.02), _OBJ_XY, "object", "SawyerPushV3Policy"),
+         SawyerTask("push-v3", (0.0, 0.6, 0.02, 0.2, 0.8, 0.02), _OBJ_XY, "object", "SawyerPushV3Policy"))
+MT10_ENVS = (
+    ("reach-v3", _OBJ_XY, "tcp", "SawyerReachV3Policy"),
+    ("push-v3", _OBJ_XY, "object", "SawyerPushV3Policy"),
+    ("pick-place-v3", _OBJ_XY, "object", "SawyerPickPlaceV3Policy"),
+    ("door-open-v3", _FIXED3, "object", "SawyerDoorOpenV3Policy"),
+    ("drawer-open-v3", _FIXED3, "object", "SawyerDrawerOpenV3Policy"),
+    ("drawer-close-v3", _FIXED3, "object", "SawyerDrawerCloseV3Policy"),
+    ("button-press-topdown-v3", _FIXED3, "object", "SawyerButtonPressTopdownV3Policy"),
+    ("peg-insert-side-v3", _OBJ_XY, "object", "SawyerPegInsertionSideV3Policy"),
+    ("window-open-v3", _FIXED3, "object", "SawyerWindowOpenV3Policy"),
+    ("window-close-v3", _FIXED3, "object", "SawyerWindowCloseV3Policy"),
+)
+_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+
+
+@functools.cache
+def mt10_tasks() -> tuple[SawyerTask, ...]:
+    return tuple(SawyerTask(name, _centre(name), jitter, point, policy)
+                 for name, jitter, point, policy in MT10_ENVS)
+
+
+SUITE_TASKS = {
+    "mw-reach2": lambda: REACH2,
+    "mw-push2": lambda: PUSH2,
+    "mw-mt10": mt10_tasks,
+}
+TASK_SPECS = {
+    "mw-reach2": (TaskSpec("left", 0, (230, 51, 51)), TaskSpec("right", 1, (51, 102, 230))),
+    "mw-push2": (TaskSpec("left", 0, (230, 51, 51)), TaskSpec("right", 1, (51, 102, 230))),
+    "mw-mt10": tuple(TaskSpec(name.removesuffix("-v3").replace("-", "_"), i, _PALETTE[i])
+                     for i, (name, *_) in enumerate(MT10_ENVS)),
+}
+
+
+_COMPILED: dict[str, mujoco.MjModel] = {}
+"""Each Meta-World scene's compiled model, by XML path: compiling takes 160 ms, a copy 14 ms."""
+
+
+def _initialize_simulation(self: Any) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """Gymnasium's ``MujocoEnv._initialize_simulation`` with the compiled model copied from a
+    per-process cache instead of compiled again from the XML (the same model, bit for bit)."""
+    base = _COMPILED.get(self.fullpath)
+    if base is None:
+        base = _COMPILED[self.fullpath] = mujoco.MjModel.from_xml_path(self.fullpath)
+    model = copy.deepcopy(base)
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+    return model, mujoco.MjData(model)
+
+
+@functools.cache
+def _environment_class(env_name: str) -> type:
+    """Meta-World's class for `env_name`, building its model from the cache."""
+    cls = ALL_V3_ENVIRONMENTS[env_name]
+    return type(cls.__name__, (cls,), {"_initialize_simulation": _initialize_simulation,
+                                       "__module__": __name__})
+
+
+def check_configuration(task: SawyerTask, object_jitter: float) -> None:
+    """Refuse, in one line, a configuration whose reset would never return."""
+    if task.env_name not in _REDRAWING:
+        return
+    vec = np.asarray(task.rand_vec)
+    reach = object_jitter * float(np.hypot(*np.asarray(task.object_jitter)[:2]))
+    gap = float(np.hypot(*(vec[:2] - vec[3:5])))
+    if gap - reach < MIN_OBJECT_GOAL_XY:
+        raise MtirlError(f"{task.env_name}: object within {MIN_OBJECT_GOAL_XY} (xy) of the goal "
+                         f"(gap {gap:.3f}, start jitter up to {reach:.3f}); Meta-World's reset "
+                         "would loop forever")
+
+
+class SawyerTaskEnv(gym.Env):
+    """One task of a Meta-World suite as a gymnasium environment (``mtirl/MwReach2Left-v0`` ...).
+
+    Observation float32 [36] (Meta-World's without the goal), action float32 [4] in [-1, 1],
+    terminated on Meta-World's success, truncated after `horizon` steps; ``info`` holds
+    ``success`` and ``position`` (the task's point, xyz). ``reset(seed=)`` seeds the start jitter.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, task: int = 0, suite: str = "mw-reach2", horizon: int = 150,
+                 hand_jitter: tuple[float, float, float] = (0.05, 0.025, 0.025),
+                 object_jitter: float = 0.03, terminate_on_success: bool = True,
+                 render_mode: str | None = None,
+                 camera: str = "corner", size: int = 240) -> None:
+        self.spec_task = SUITE_TASKS[suite]()[task]
+        colour = TASK_SPECS[suite][task].color
+        check_configuration(self.spec_task, object_jitter)
+        self.task = int(task)
+        self.horizon = int(horizon)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.render_mode = render_mode
+        self.camera = camera
+        cls = _environment_class(self.spec_task.env_name)
+        kwargs = ({"render_mode": "rgb_array", "camera_name": camera, "width": size, "height": size}
+                  if render_mode == "rgb_array" else {})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            self.env = cls(**kwargs)
+            # Meta-World's own task format, built here in memory (never read from disk).
+            self.env.set_task(Task(env_name=self.spec_task.env_name, data=pickle.dumps(dict(
+                rand_vec=np.asarray(self.spec_task.rand_vec, dtype=np.float64),
+                env_cls=ALL_V3_ENVIRONMENTS[self.spec_task.env_name],
+                partially_observable=True))))
+        self.env.max_path_length = self.horizon + 1  # this wrapper truncates, never Meta-World
+        model = self.env.model
+        if "goal" in [model.site(i).name for i in range(model.nsite)]:  # not every scene has one
+            model.site_rgba[model.site("goal").id] = (*np.asarray(colour, dtype=np.float64) / 255, 1.0)
+        self.env.model.vis.quality.offsamples = 0  # no multisampling: software OpenGL is slow
+        self._hand0 = np.asarray(self.env.hand_init_pos, dtype=np.float64).copy()
+        self._vec0 = np.asarray(self.spec_task.rand_vec, dtype=np.float64)
+        self._hand_jitter = np.asarray(hand_jitter, dtype=np.float64)
+        self._vec_jitter = object_jitter * np.asarray(self.spec_task.object_jitter)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self._t = 0
+        self._viewer_set = False
+
+    @property
+    def goal(self) -> np.ndarray:
+        """The task's goal (xyz) as Meta-World placed it at the last reset."""
+        return np.asarray(self.env._target_pos, dtype=np.float64).copy()
+
+    def _point(self, raw: np.ndarray) -> np.ndarray:
+        if self.spec_task.point == "tcp":
+            return np.asarray(self.env.tcp_center, dtype=np.float64).copy()
+        return raw[4:7].astype(np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        self.env.hand_init_pos = self._hand0 + rng.uniform(-1.0, 1.0, 3) * self._hand_jitter
+        self.env._last_rand_vec = self._vec0 + rng.uniform(-1.0, 1.0, self._vec0.size) * self._vec_jitter
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            raw, _ = self.env.reset()
+        self._t = 0
+        self._reached = False
+        return raw[:OBS_DIM].astype(np.float32), {"success": False, "position": self._point(raw)}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            raw, reward, _, _, info = self.env.step(a)
+        self._t += 1
+        success = bool(info["success"])
+        self._reached |= success
+        return (raw[:OBS_DIM].astype(np.float32), float(reward),
+                success and self.terminate_on_success, self._t >= self.horizon,
+                {"success": self._reached, "position": self._point(raw)})
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        if not self._viewer_set:  # shadows and reflections cost 2/3 of a frame in software GL
+            viewer = self.env.mujoco_renderer._get_viewer("rgb_array")
+            viewer.scn.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            viewer.scn.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+            self._viewer_set = True
+        img = self.env.render()
+        # Meta-World's corner cameras are upside down (a half turn; a flip alone would mirror).
+        return img[::-1, ::-1].copy() if self.camera.startswith("corner") else img
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class _Reach2Env(SawyerTaskEnv):
+    def __init__(self, task: int = 0, **kwargs: Any) -> None:
+        super().__init__(task, "mw-reach2", **kwargs)
+
+
+class _Push2Env(SawyerTaskEnv):
+    def __init__(self, task: int = 0, **kwargs: Any) -> None:
+        super().__init__(task, "mw-push2", **kwargs)
+
+
+class _MT10Env(SawyerTaskEnv):
+    def __init__(self, task: int = 0, **kwargs: Any) -> None:
+        super().__init__(task, "mw-mt10", **kwargs)
+
+
+GYMNASIUM_IDS = (register_task_envs("MwReach2", TASK_SPECS["mw-reach2"], _Reach2Env)
+                 + register_task_envs("MwPush2", TASK_SPECS["mw-push2"], _Push2Env)
+                 + register_task_envs("MwMt10", TASK_SPECS["mw-mt10"], _MT10Env))
+
+
+@functools.cache
+def task_goal(suite: str, task: int) -> tuple[float, float, float]:
+    """Where Meta-World puts task `task`'s goal (it does not depend on the start jitter)."""
+    env = SawyerTaskEnv(task, suite, object_jitter=0.0, hand_jitter=(0.0, 0.0, 0.0))
+    try:
+        env.reset(seed=0)
+        return tuple(float(v) for v in env.goal)
+    finally:
+        env.close()
+
+
+class MetaWorldExpert:
+    """Meta-World's scripted policy of each task, given the true goal (stochastic=False: the
+    scripts are deterministic; `deterministic` is accepted and ignored)."""
+
+    def __init__(self, suite: str) -> None:
+        tasks = SUITE_TASKS[suite]()
+        self.policies = [getattr(mw_policies, t.policy)() for t in tasks]
+        self.goals = np.array([task_goal(suite, i) for i in range(len(tasks))])
+
+    def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        o = obs.numpy().astype(np.float64)
+        task = context.argmax(-1).numpy()
+        actions = np.zeros((len(o), 4))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            for i, (row, k) in enumerate(zip(o, task)):
+                actions[i] = self.policies[k].get_action(np.concatenate([row, self.goals[k]]))
+        return torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32)
+
+
+@dataclass(frozen=True)
+class SawyerConfig:
+    """Settings of a Meta-World suite."""
+
+    horizon: int = param(150, "episode length (Meta-World steps of 12.5 ms)", ge=1)
+    hand_jitter_x: float = param(0.05, "start hand x moves by up to +- this (m)", ge=0.0)
+    hand_jitter_yz: float = param(0.025, "start hand y and z move by up to +- this (m)", ge=0.0)
+    object_jitter: float = param(0.03, "start object xy moves by up to +- this (m) where the "
+                                 "object does not define the goal", ge=0.0)
+    terminate_on_success: bool = param(True, "end the episode at the first success (absorbing "
+                                       "state after it); false: run to the horizon")
+    workers: int = param(2, "processes stepping the environments (0 = this process; vector envs "
+                         "of fewer than 8 slots always run here)", ge=0)
+    camera: str = param("corner", "Meta-World camera for rendered episodes (corner, corner2, "
+                        "corner3, topview, behindGripper, gripperPOV)")
+    render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
+    render_stride: int = param(2, "render every k-th step of an episode (a frame costs ~30 ms "
+                               "in software OpenGL; the last step is always drawn)", ge=1)
+
+
+MIN_SLOTS_PER_WORKER = 4
+
+
+class SawyerSuite(Suite):
+    """A Meta-World suite (see the module docstring); subclasses name it."""
+
+    Config = SawyerConfig
+    name: ClassVar[str]
+    can_render = True
+    run_defaults: ClassVar[dict[str, Any]] = {
+        "envs_per_task": 16, "success_bar": 0.95, "eval_every": 10, "render_every": 50}
+    """16 episodes of up to 150 steps per task and iteration; 38/40 per task counts as solved."""
+    target_radius: ClassVar[float] = 0.05
+
+    def __init__(self, config: SawyerConfig | None = None) -> None:
+        super().__init__(config or SawyerConfig())
+        c = self.config
+        for task in SUITE_TASKS[self.name]():
+            check_configuration(task, c.object_jitter)
+        self.spec = SuiteSpec(
+            name=self.name, tasks=TASK_SPECS[self.name],
+            observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
+            action_space=gym.spaces.Box(-1.0, 1.0, (4,), np.float32), horizon=c.horizon)
+        self._render_failed = False
+
+    def _kwargs(self) -> dict[str, Any]:
+        c = self.config
+        return {"suite": self.name, "horizon": c.horizon,
+                "hand_jitter": (c.hand_jitter_x, c.hand_jitter_yz, c.hand_jitter_yz),
+                "object_jitter": c.object_jitter, "terminate_on_success": c.terminate_on_success}
+
+    def versions(self) -> dict[str, str]:
+        from importlib.metadata import version
+
+        return {"mujoco": mujoco.__version__, "metaworld": version("metaworld")}
+
+    def make_env(self, envs_per_task: int, seed: int) -> WorkerVectorEnv:
+        task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
+        factories = [functools.partial(SawyerTaskEnv, int(t), **self._kwargs()) for t in task_ids]
+        workers = min(self.config.workers, len(task_ids) // MIN_SLOTS_PER_WORKER)
+        env = WorkerVectorEnv(factories, task_ids, workers=workers, preload=[__name__])
+        env.reset(seed=seed)
+        return env
+
+    def expert(self) -> Policy:
+        return MetaWorldExpert(self.name)
+
+    def goals(self) -> np.ndarray:
+        """float [n_tasks, 3]: each task's goal."""
+        return np.array([task_goal(self.name, i) for i in range(self.spec.n_tasks)])
+
+    def scene(self) -> Scene:
+        return Scene(bounds=(-0.5, 0.35, 0.5, 1.0), obstacles=np.zeros((0, 4), np.float32),
+                     targets=self.goals()[:, :2].astype(np.float32),
+                     target_radius=self.target_radius, line_radius=0.004)
+
+    def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
+                        task: np.ndarray) -> dict[str, np.ndarray]:
+        """Final and minimum distance (3-D, as Meta-World's success test) of the task's point
+        (tool centre or object) to its goal."""
+        if positions is None:
+            return {}
+        dist = np.linalg.norm(positions - self.goals()[task][None], axis=-1)  # [T+1, N]
+        inside = np.arange(len(positions))[:, None] <= length[None]
+        final = dist[np.minimum(length, len(positions) - 1), np.arange(len(task))]
+        return {"final_distance": final, "min_distance": np.where(inside, dist, np.inf).min(0)}
+
+    def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
+        """uint8 frames [F, H, W, 3] of one greedy episode to its end (the start, every
+        ``render_stride``-th step and the last), or None without OpenGL."""
+        if self._render_failed:
+            return None
+        if os.environ.get("MUJOCO_GL", "").lower() in ("disable", "disabled", "off", "false", "0"):
+            return self._no_render(f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+        env = None
+        try:
+            env = SawyerTaskEnv(task, **self._kwargs(), render_mode="rgb_array",
+                                camera=self.config.camera, size=self.config.render_size)
+            obs, _ = env.reset(seed=seed)
+            frames = [env.render()]
+            for t in range(1, self.config.horizon + 1):
+                action = policy.act(torch.as_tensor(obs)[None], context, deterministic=True)
+                obs, _, term, trunc, _ = env.step(action[0].numpy())
+                if term or trunc or t % self.config.render_stride == 0:
+                    frames.append(env.render())
+                if term or trunc:
+                    break
+            return np.stack(frames).astype(np.uint8)
+        except Exception as exc:  # no OpenGL (EGL/OSMesa) here: skip the images
+            return self._no_render(f"{type(exc).__name__}: "
+                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
+        finally:
+            if env is not None:
+                try:
+                    env.close()
+                except Exception:
+                    pass
+
+    def _no_render(self, why: str) -> None:
+        self._render_failed = True
+        warnings.warn(f"{self.name}: rendering unavailable, evaluation images skipped ({why})",
+                      RuntimeWarning, stacklevel=3)
+
+
+class MWReach2(SawyerSuite):
+    """reach-v3 with two fixed goals, left (-0.3, 0.75, 0.2) and right (0.3, 0.75, 0.2)."""
+
+    name = "mw-reach2"
+
+
+class MWPush2(SawyerSuite):
+    """push-v3: the puck from (0, 0.6) to left (-0.2, 0.8) or right (0.2, 0.8)."""
+
+    name = "mw-push2"
+
+
+class MWMT10(SawyerSuite):
+    """The ten MT10 environments as ten tasks, each at the centre of its configuration range."""
+
+    name = "mw-mt10"
+    run_defaults: ClassVar[dict[str, Any]] = {
+        "envs_per_task": 8, "success_bar": 0.95, "eval_every": 25, "render_every": 100}
+    """8 episodes per task and iteration (80 in all); an evaluation (40 greedy and 40 sampled
+    episodes per task, up to 120,000 steps) every 25 iterations; renders every 100."""
