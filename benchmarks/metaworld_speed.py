@@ -6,24 +6,29 @@ throughput, with the environments stepped in this process and in two worker proc
 Everything is measured in this one invocation, one thing at a time, so ratios compare like with
 like on a shared machine. Raw: 16 slots per task (the suites' training batch), random actions,
 wall time of `--steps` lock-step steps after a reset (slots that finish stop stepping; counted
-are the steps actually taken); median of `repeats`. Training: wall time of the collect and update
-phases of a default S-GAIL run of `iterations` iterations (no evaluation, no recording) divided
-into its environment steps; median of `repeats` runs. Writes ``metaworld_speed.{json,md}``.
+are the steps actually taken); median of `repeats`. Training: S-GAIL's collect + update loop for
+`iterations` iterations from its initial policy (suite defaults: 16 episodes per task, 8 for
+mw-mt10; no evaluation, no recording), its environment steps over its wall time; median of
+`repeats`. Demonstrations come from the cache (generated first if absent, outside the timing).
+Writes ``metaworld_speed.{json,md}``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import torch
 from common import machine, spread
 
 from mtirl import registry
-from mtirl.runner import execute, resolve
+from mtirl.api import AlgorithmContext
+from mtirl.demos import get_demos
+from mtirl.rollout import collect
+from mtirl.runner import resolve
 
 SUITES = ("mw-reach2", "mw-push2", "mw-mt10")
 
@@ -48,14 +53,28 @@ def raw_rate(suite_name: str, workers: int, steps: int) -> float:
 
 
 def training_rate(suite_name: str, workers: int, iterations: int) -> float:
-    overrides = {"suite.workers": str(workers), "run.eval_every": str(10 * iterations),
-                 "run.sinks": "", "run.render_every": str(10 * iterations)}
-    with tempfile.TemporaryDirectory() as tmp:
-        # the last iteration always evaluates: its time is excluded (collect + update only)
-        summary = execute(resolve("sgail", suite_name, 0, overrides, iterations=iterations),
-                          Path(tmp), force=True)
-    phases = summary["phase_seconds"]
-    return summary["env_steps"] / (phases["collect"] + phases["update"])
+    """Environment steps per second of S-GAIL's collect + update (the runner's loop without its
+    evaluators and sinks), on a suite built with `workers` worker processes."""
+    spec = resolve("sgail", suite_name, 0, {"suite.workers": str(workers)}, iterations=iterations)
+    suite = registry.load_suite(suite_name)(spec.suite_config)
+    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    torch.set_num_threads(1)
+    algo = registry.load_algorithm("sgail")(
+        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
+    env = suite.make_env(spec.run.envs_per_task, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    gen = torch.Generator().manual_seed(0)
+    steps, start = 0, time.perf_counter()
+    try:
+        for it in range(iterations):
+            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                            terminal=spec.run.terminal, deterministic=False, generator=gen,
+                            seed=it)
+            algo.update(demos, batch)
+            steps += batch.env_steps
+        return steps / (time.perf_counter() - start)
+    finally:
+        env.close()
 
 
 def main() -> None:
@@ -87,8 +106,9 @@ def main() -> None:
              f"`python benchmarks/metaworld_speed.py --repeats {args.repeats} --iterations "
              f"{args.iterations}`; {machine()['cpus']} CPUs, torch threads 1. Median (min-max) of "
              f"{args.repeats}. Raw: 16 slots per task, random actions, {args.steps} lock-step steps "
-             "after a reset. Training: a default S-GAIL run's environment steps over its collect + "
-             f"update seconds ({args.iterations} iterations).", "",
+             "after a reset. Training: S-GAIL's collect + update loop from its initial policy "
+             f"({args.iterations} iterations, suite defaults), environment steps over wall time.",
+             "",
              "| suite | raw, 1 process | raw, 2 workers | ratio | training, 1 process | training, "
              "2 workers | ratio |", "|---|---:|---:|---:|---:|---:|---:|"]
     for name, row in result["suites"].items():

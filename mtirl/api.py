@@ -413,6 +413,10 @@ class Suite(abc.ABC):
     run_defaults: ClassVar[Mapping[str, Any]] = {}
     """Run settings (:class:`mtirl.runner.RunConfig` fields) this suite changes from the common
     defaults, e.g. ``{"success_bar": 0.95}``; ``--set run.<key>=...`` still overrides them."""
+    algo_defaults: ClassVar[Mapping[str, str]] = {}
+    """Algorithm settings this suite changes from the algorithms' own defaults, as ``--set`` keys
+    and values (``{"disc_lr": "1e-4"}``): applied to every algorithm whose config has the key
+    (others ignore it), recorded in the run's config; ``--set key=...`` still overrides them."""
 
     def __init__(self, config: Any) -> None:
         self.config = config

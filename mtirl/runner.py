@@ -27,7 +27,7 @@ import torch
 
 from mtirl import registry
 from mtirl.api import Algorithm, AlgorithmContext, Suite, SuiteSpec, Trajectories
-from mtirl.config import apply_overrides, build_config, param, to_dict
+from mtirl.config import apply_overrides, build_config, field_names, param, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
@@ -137,8 +137,11 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
     groups = _split_overrides(overrides)
     if iterations is not None:
         groups["run"]["iterations"] = str(iterations)
-    _, run_cfg, suite_cfg = resolve_suite(suite, groups["run"], groups["suite"])
-    algo_cfg = build_config(algo_cls.Config, groups["algo"], what=f"algorithm {algo!r}")
+    suite_cls, run_cfg, suite_cfg = resolve_suite(suite, groups["run"], groups["suite"])
+    settable = set(field_names(algo_cls.Config))
+    # the suite's algorithm defaults apply where this algorithm has the key; --set wins
+    suggested = {k: str(v) for k, v in dict(suite_cls.algo_defaults).items() if k in settable}
+    algo_cfg = build_config(algo_cls.Config, suggested | groups["algo"], what=f"algorithm {algo!r}")
     return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
 
 

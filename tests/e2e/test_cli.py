@@ -1,5 +1,6 @@
 import json
 
+import pytest
 from typer.testing import CliRunner
 
 from mtirl.cli import app
@@ -89,3 +90,35 @@ def test_demos_resolves_like_run_with_the_suites_run_defaults(monkeypatch, tmp_p
         assert "2per-task" in result.output.splitlines()[-1]
     finally:
         sys.modules.pop("fewdemos_mod", None)
+
+
+def test_a_suites_algorithm_defaults_apply_where_the_key_exists(monkeypatch, tmp_path):
+    import importlib.metadata as md
+    import sys
+
+    from mtirl import registry
+    from mtirl.errors import ConfigError
+    from mtirl.runner import resolve
+
+    (tmp_path / "slowdisc_mod.py").write_text(
+        "from mtirl_tasks.grid2 import Grid2\n\n\nclass SlowDisc(Grid2):\n"
+        "    algo_defaults = {'disc_lr': '1e-4', 'beta': '0.5'}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = registry._entry_points
+    extra = [md.EntryPoint("grid2-slow", "slowdisc_mod:SlowDisc", "mtirl.suites")]
+    monkeypatch.setattr(registry, "_entry_points",
+                        lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+    try:
+        sgail = resolve("sgail", "grid2-slow", 0, {})
+        assert sgail.algo_config.disc_lr == 1e-4 and sgail.algo_config.beta == 0.5
+        assert sgail.resolved()["algorithm"]["disc_lr"] == 1e-4  # recorded in config.json
+        gail = resolve("gail", "grid2-slow", 0, {})  # GAIL has disc_lr but no beta
+        assert gail.algo_config.disc_lr == 1e-4 and not hasattr(gail.algo_config, "beta")
+        bc = resolve("bc", "grid2-slow", 0, {})  # neither key: BC's own config
+        assert bc.algo_config == resolve("bc", "grid2", 0, {}).algo_config
+        assert resolve("sgail", "grid2-slow", 0, {"disc_lr": "3e-4"}).algo_config.disc_lr == 3e-4
+        assert resolve("sgail", "grid2", 0, {}).algo_config.disc_lr == 1e-3  # others untouched
+        with pytest.raises(ConfigError):
+            resolve("sgail", "grid2-slow", 0, {"disc_lr": "-1"})
+    finally:
+        sys.modules.pop("slowdisc_mod", None)

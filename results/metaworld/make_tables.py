@@ -1,0 +1,140 @@
+"""Tables and curves of the Meta-World runs, from the run folders results/metaworld/run.sh writes.
+
+    python results/metaworld/make_tables.py [RUNS] [OUT]     (defaults: runs/metaworld, here)
+
+Writes ``table.md`` (per suite, algorithm and seed: final greedy successes per task out of 40,
+the best evaluation, the first evaluation at the bar and the first of 3 in a row there, wall
+time) and ``curves-<suite>.png`` (greedy success per task against iteration, every seed).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+ORDER = ("sgail", "airl", "infogail")
+
+
+def runs(folder: Path) -> dict[str, dict[str, list[Path]]]:
+    """suite -> algorithm -> run folders (complete runs only)."""
+    out: dict[str, dict[str, list[Path]]] = {}
+    for path in sorted(folder.glob("*/*/seed*/summary.json")):
+        s = json.loads(path.read_text())
+        if s.get("status") == "complete":
+            out.setdefault(s["suite"], {}).setdefault(s["label"], []).append(path.parent)
+    return out
+
+
+def evaluations(run: Path) -> list[dict]:
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return [r for r in rows if any(k.startswith("eval/") and k.endswith("/success") for k in r)]
+
+
+def tasks_of(row: dict) -> list[str]:
+    return [k.split("/")[1] for k in row if k.startswith("eval/") and k.endswith("/success")]
+
+
+def fmt_point(p: dict | None) -> str:
+    if not p:
+        return "-"
+    return f"{p['iteration']} ({p['env_steps']:,} steps, {p['wall_time']:.0f} s)"
+
+
+def table(suite: str, by_algo: dict[str, list[Path]]) -> list[str]:
+    lines = [f"## {suite}", ""]
+    first = evaluations(next(iter(by_algo.values()))[0])[-1]
+    tasks = tasks_of(first)
+    trials = json.loads((next(iter(by_algo.values()))[0] / "summary.json").read_text())["eval_trials"]
+    if len(tasks) > 2:
+        return lines + mt10_table(by_algo, tasks, trials)
+    lines += ["| algorithm | seed | final " + " / ".join(tasks) + " | best evaluation (iteration) "
+              "| first at the bar | held 3 evaluations from | iterations | env steps | wall (s) |",
+              "|---|---:|---|---|---|---|---:|---:|---:|"]
+    walls: dict[str, list[float]] = {}
+    for algo in sorted(by_algo, key=lambda a: ORDER.index(a) if a in ORDER else 99):
+        for run in by_algo[algo]:
+            s = json.loads((run / "summary.json").read_text())
+            ev = evaluations(run)
+            final = " / ".join(f"{round(ev[-1][f'eval/{t}/success'] * trials)}/{trials}" for t in tasks)
+            best = max(ev, key=lambda r: min(r[f"eval/{t}/success"] for t in tasks))
+            best_txt = (" / ".join(f"{round(best[f'eval/{t}/success'] * trials)}" for t in tasks)
+                        + f" ({best['iteration']})")
+            lines.append(f"| {algo} | {s['seed']} | {final} | {best_txt} | {fmt_point(s['first_bar'])} "
+                         f"| {fmt_point(s['bar_held'])} | {s['iterations']} | {s['env_steps']:,} "
+                         f"| {s['wall_time']:.0f} |")
+            walls.setdefault(algo, []).append(s["wall_time"])
+    lines += ["", "Median wall time per run: " + ", ".join(
+        f"{a} {statistics.median(w):.0f} s" for a, w in walls.items()) + ".", ""]
+    return lines
+
+
+def mt10_table(by_algo: dict[str, list[Path]], tasks: list[str], trials: int) -> list[str]:
+    lines = ["| algorithm | seed | task | final greedy | final sampled | best greedy (iteration) "
+             "| final distance to goal (m) |", "|---|---:|---|---:|---:|---|---:|"]
+    for algo, folders in by_algo.items():
+        for run in folders:
+            s = json.loads((run / "summary.json").read_text())
+            ev = evaluations(run)
+            for t in tasks:
+                best = max(ev, key=lambda r: r[f"eval/{t}/success"])
+                lines.append(f"| {algo} | {s['seed']} | {t} | "
+                             f"{round(ev[-1][f'eval/{t}/success'] * trials)}/{trials} | "
+                             f"{round(ev[-1][f'eval/{t}/success_sampled'] * trials)}/{trials} | "
+                             f"{round(best[f'eval/{t}/success'] * trials)}/{trials} "
+                             f"({best['iteration']}) | {ev[-1][f'eval/{t}/final_distance']:.3f} |")
+            lines.append(f"| {algo} | {s['seed']} | **all** | {s['iterations']} iterations, "
+                         f"{s['env_steps']:,} env steps, {s['wall_time']:.0f} s | | | |")
+    return lines + [""]
+
+
+def curves(suite: str, by_algo: dict[str, list[Path]], out: Path) -> None:
+    algos = sorted(by_algo, key=lambda a: ORDER.index(a) if a in ORDER else 99)
+    tasks = tasks_of(evaluations(by_algo[algos[0]][0])[-1])
+    fig, axes = plt.subplots(1, len(algos), figsize=(5 * len(algos), 3.6), squeeze=False,
+                             sharey=True)
+    cmap = plt.get_cmap("tab10")
+    for ax, algo in zip(axes[0], algos):
+        for run in by_algo[algo]:
+            ev = evaluations(run)
+            seed = json.loads((run / "summary.json").read_text())["seed"]
+            for i, t in enumerate(tasks):
+                ax.plot([r["iteration"] for r in ev], [r[f"eval/{t}/success"] for r in ev],
+                        color=cmap(i), alpha=0.8, lw=1.2, ls=("-", "--", ":")[seed % 3],
+                        label=f"{t}, seed {seed}" if len(tasks) <= 2 or seed == 0 else None)
+        ax.axhline(0.95, color="grey", lw=0.8, ls=":")
+        ax.set_title(f"{algo} on {suite}")
+        ax.set_xlabel("iteration")
+        ax.set_ylim(-0.02, 1.02)
+    axes[0][0].set_ylabel("greedy success (40 random starts)")
+    axes[0][-1].legend(fontsize=7, loc="upper left", ncol=2 if len(tasks) > 2 else 1)
+    fig.tight_layout()
+    fig.savefig(out / f"curves-{suite}.png", dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    folder = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("runs/metaworld")
+    out = Path(sys.argv[2]) if len(sys.argv) > 2 else HERE
+    out.mkdir(parents=True, exist_ok=True)
+    found = runs(folder)
+    if not found:
+        raise SystemExit(f"no complete runs under {folder}")
+    lines = ["# Meta-World results", "", f"From `python results/metaworld/make_tables.py {folder}`; "
+             "greedy evaluation on 40 random starts per task; the bar is 38/40 on every task.", ""]
+    for suite in ("mw-reach2", "mw-push2", "mw-mt10"):
+        if suite in found:
+            lines += table(suite, found[suite])
+            curves(suite, found[suite], out)
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The Meta-World results, one training at a time (each steps its environments in two worker
+# processes, so two trainings side by side would share the same two cores).
+# Usage (from the repository root): bash results/metaworld/run.sh [ITERATIONS] [OUT]
+set -euo pipefail
+iters=${1:-80}
+out=${2:-runs/metaworld}
+for seed in 0 1 2; do
+  mtirl run --algo sgail --suite mw-reach2 --seed "$seed" --iterations "$iters" --out "$out"
+done
+for seed in 0 1 2; do
+  mtirl run --algo sgail --suite mw-push2 --seed "$seed" --iterations "$iters" --out "$out"
+done
+mtirl run --algo sgail --suite mw-mt10 --seed 0 --iterations "${MT10_ITERATIONS:-60}" --out "$out"
+for algo in airl infogail; do
+  for seed in 0 1 2; do
+    mtirl run --algo "$algo" --suite mw-reach2 --seed "$seed" --iterations "$iters" --out "$out"
+  done
+done
+for suite in mw-reach2 mw-push2 mw-mt10; do
+  mtirl report "$out/$suite"
+done
+python results/metaworld/make_tables.py "$out" results/metaworld
