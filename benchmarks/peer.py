@@ -36,6 +36,7 @@ from mtirl_tasks.grid2 import Grid2
 from mtirl_tasks.reacher2 import Reacher2
 
 from mtirl.demos import get_demos
+from mtirl.evaluation import reaches
 from mtirl.matrix import parse_seeds
 from mtirl.record import read_metrics
 from mtirl.runner import execute, resolve
@@ -99,8 +100,8 @@ def mtirl_run(case: dict[str, Any], algo: str, seed: int, out: Path) -> dict[str
               for r in read_metrics(folder / "metrics.jsonl") if f"eval/{case['task']}/success" in r]
     bar = spec.run.success_bar
     names = list(summary["final"])
-    one = _held(points, lambda p: p[f"eval/{case['task']}/success"] >= bar)
-    both = _held(points, lambda p: all(p[f"eval/{n}/success"] >= bar for n in names))
+    one = _held(points, lambda p: reaches(p[f"eval/{case['task']}/success"], bar))
+    both = _held(points, lambda p: all(reaches(p[f"eval/{n}/success"], bar) for n in names))
 
     def cut(p):
         return {"env_steps": p["env_steps"], "wall_time": p["wall_time"],

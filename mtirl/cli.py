@@ -216,7 +216,9 @@ def progress_line(it: int, total: int, row: dict[str, Any], scores: str) -> str:
 
 
 def _at_bar(summary: dict[str, Any], name: str) -> bool:
-    return summary["final"][name]["success"] >= summary["success_bar"]
+    from mtirl.evaluation import reaches
+
+    return reaches(summary["final"][name]["success"], summary["success_bar"])
 
 
 def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None:

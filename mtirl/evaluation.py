@@ -256,9 +256,19 @@ class SuccessBar:
         return {}
 
 
+BAR_TOLERANCE = 1e-6
+"""Successes are fractions computed in float32 (38/40 is 0.94999999), so a bar is reached within
+this much of it: 38/40 reaches a bar of 0.95."""
+
+
+def reaches(success: float, bar: float) -> bool:
+    """Whether a success fraction is at the bar (up to float32 rounding)."""
+    return success >= bar - BAR_TOLERANCE
+
+
 def at_bar(metrics: dict[str, float], names: list[str], bar: float) -> bool:
     """Every task's greedy success is at least `bar`."""
-    return all(metrics.get(f"eval/{n}/success", -1.0) >= bar for n in names)
+    return all(reaches(metrics.get(f"eval/{n}/success", -1.0), bar) for n in names)
 
 
 class ValueMaps:

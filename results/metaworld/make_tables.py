@@ -19,6 +19,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from mtirl.evaluation import reaches  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 ORDER = ("sgail", "airl", "infogail")
 
@@ -40,6 +42,27 @@ def evaluations(run: Path) -> list[dict]:
 
 def tasks_of(row: dict) -> list[str]:
     return [k.split("/")[1] for k in row if k.startswith("eval/") and k.endswith("/success")]
+
+
+def bar_points(run: Path, summary: dict, tasks: list[str]) -> tuple[dict | None, dict | None]:
+    """The first evaluation with every task at the bar, and the first of `bar_hold` in a row,
+    recomputed from metrics.jsonl with :func:`mtirl.evaluation.reaches` (runs made before its
+    float32 tolerance counted 38/40 as below a bar of 0.95)."""
+    wall = {r["iteration"]: r["wall_time"] for r in
+            (json.loads(line) for line in (run / "timing.jsonl").read_text().splitlines())}
+    first = held = None
+    streak: list[dict] = []
+    for r in evaluations(run):
+        point = {"iteration": r["iteration"], "env_steps": r["env_steps"],
+                 "wall_time": wall[r["iteration"]]}
+        if all(reaches(r[f"eval/{t}/success"], summary["success_bar"]) for t in tasks):
+            first = first or point
+            streak.append(point)
+            if held is None and len(streak) >= summary["bar_hold"]:
+                held = streak[0]
+        else:
+            streak = []
+    return first, held
 
 
 def fmt_point(p: dict | None) -> str:
@@ -67,8 +90,9 @@ def table(suite: str, by_algo: dict[str, list[Path]]) -> list[str]:
             best = max(ev, key=lambda r: min(r[f"eval/{t}/success"] for t in tasks))
             best_txt = (" / ".join(f"{round(best[f'eval/{t}/success'] * trials)}" for t in tasks)
                         + f" ({best['iteration']})")
-            lines.append(f"| {algo} | {s['seed']} | {final} | {best_txt} | {fmt_point(s['first_bar'])} "
-                         f"| {fmt_point(s['bar_held'])} | {s['iterations']} | {s['env_steps']:,} "
+            first, held = bar_points(run, s, tasks)
+            lines.append(f"| {algo} | {s['seed']} | {final} | {best_txt} | {fmt_point(first)} "
+                         f"| {fmt_point(held)} | {s['iterations']} | {s['env_steps']:,} "
                          f"| {s['wall_time']:.0f} |")
             walls.setdefault(algo, []).append(s["wall_time"])
     lines += ["", "Median wall time per run: " + ", ".join(

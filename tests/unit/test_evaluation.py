@@ -106,6 +106,18 @@ def test_success_bar_first_reached_and_held():
     assert len(state.streak) == 3
 
 
+def test_38_of_40_reaches_a_bar_of_095_despite_float32():
+    import torch
+
+    from mtirl.evaluation import at_bar, reaches
+
+    success = torch.tensor([True] * 38 + [False] * 2).float().mean().item()
+    assert success < 0.95  # float32 rounding: 0.9499999881
+    assert reaches(success, 0.95) and at_bar({"eval/a/success": success}, ["a"], 0.95)
+    below = torch.tensor([True] * 37 + [False] * 3).float().mean().item()
+    assert not reaches(below, 0.95) and not at_bar({"eval/a/success": below}, ["a"], 0.95)
+
+
 def test_value_maps_per_task_over_the_lattice():
     suite = Grid2()
     vm, sink = ValueMaps(setup_for(suite, value_map_every=4)), Capture()
