@@ -176,7 +176,8 @@ def test_position_is_required_with_a_scene():
     assert check.detail == "AssertionError: info['position'] is required when scene() is not None"
 
 
-def test_position_given_without_a_scene_must_still_be_n_by_2():
+def test_position_given_without_a_scene_must_still_be_n_by_2_or_3():
     check = _by_name(check_suite(_grid(FlatPositionEnv, with_scene=False),
                                  raise_on_failure=False))[ENV_API]
-    assert check.detail == "AssertionError: info['position'] has shape (6,), expected (6, 2)"
+    assert check.detail == ("AssertionError: info['position'] has shape (6,), expected (6, 2) "
+                            "or (6, 3)")
