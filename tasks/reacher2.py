@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
+from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, register_task_envs
 from mtirl.config import param
@@ -294,13 +295,7 @@ class Reacher2(Suite):
             name="reacher2", tasks=TASKS,
             observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
             action_space=gym.spaces.Box(-1.0, 1.0, (2,), np.float32), horizon=self.config.horizon)
-        self._render_failed = False
-
-    def _no_render(self, why: str) -> None:
-        """Warn once that evaluation images are skipped; later calls return None at once."""
-        self._render_failed = True
-        warnings.warn(f"reacher2: rendering unavailable, evaluation images skipped ({why})",
-                      RuntimeWarning, stacklevel=3)
+        self._renderer = EpisodeRenderer("reacher2")
 
     def _kwargs(self) -> dict[str, Any]:
         c = self.config
@@ -337,29 +332,9 @@ class Reacher2(Suite):
 
     def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
         """uint8 frames [T+1, H, W, 3] of one greedy episode, or None when no OpenGL is available."""
-        if self._render_failed:
-            return None
-        if os.environ.get("MUJOCO_GL", "").lower() in ("disable", "disabled", "off", "false", "0"):
-            return self._no_render(f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
         size = self.config.render_size
-        env = None
-        try:
-            env = Reacher2Env(task, **self._kwargs(), render_mode="rgb_array", width=size,
-                              height=size, default_camera_config=RENDER_CAMERA)
-            obs, _ = env.reset(seed=seed)
-            frames = [env.render()]
-            for _ in range(self.config.horizon):
-                action = policy.act(torch.as_tensor(obs)[None], context, deterministic=True)
-                obs, *_ = env.step(action[0].numpy())
-                frames.append(env.render())
-            return np.stack(frames).astype(np.uint8)
-        except Exception as exc:  # no OpenGL (EGL/OSMesa/GLFW) here: skip the images
-            return self._no_render(f"{type(exc).__name__}: "
-                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
-        finally:
-            if env is not None:
-                try:
-                    env.close()
-                except Exception:
-                    pass
+        return self._renderer(
+            lambda: Reacher2Env(task, **self._kwargs(), render_mode="rgb_array", width=size,
+                                height=size, default_camera_config=RENDER_CAMERA),
+            policy, context, seed, self.config.horizon)
 

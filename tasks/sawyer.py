@@ -50,6 +50,7 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 import torch
+from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, register_task_envs
 from mtirl.config import param
@@ -254,9 +255,7 @@ class SawyerTaskEnv(gym.Env):
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            raw, reward, _, _, info = self.env.step(a)
+        raw, reward, _, _, info = self.env.step(a)  # (Meta-World's step itself does not warn)
         self._t += 1
         success = bool(info["success"])
         self._reached |= success
@@ -375,7 +374,7 @@ class SawyerSuite(Suite):
             name=self.name, tasks=TASK_SPECS[self.name],
             observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
             action_space=gym.spaces.Box(-1.0, 1.0, (4,), np.float32), horizon=c.horizon)
-        self._render_failed = False
+        self._renderer = EpisodeRenderer(self.name)
 
     def _kwargs(self) -> dict[str, Any]:
         c = self.config
@@ -422,38 +421,10 @@ class SawyerSuite(Suite):
     def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
         """uint8 frames [F, H, W, 3] of one greedy episode to its end (the start, every
         ``render_stride``-th step and the last), or None without OpenGL."""
-        if self._render_failed:
-            return None
-        if os.environ.get("MUJOCO_GL", "").lower() in ("disable", "disabled", "off", "false", "0"):
-            return self._no_render(f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
-        env = None
-        try:
-            env = SawyerTaskEnv(task, **self._kwargs(), render_mode="rgb_array",
-                                camera=self.config.camera, size=self.config.render_size)
-            obs, _ = env.reset(seed=seed)
-            frames = [env.render()]
-            for t in range(1, self.config.horizon + 1):
-                action = policy.act(torch.as_tensor(obs)[None], context, deterministic=True)
-                obs, _, term, trunc, _ = env.step(action[0].numpy())
-                if term or trunc or t % self.config.render_stride == 0:
-                    frames.append(env.render())
-                if term or trunc:
-                    break
-            return np.stack(frames).astype(np.uint8)
-        except Exception as exc:  # no OpenGL (EGL/OSMesa) here: skip the images
-            return self._no_render(f"{type(exc).__name__}: "
-                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
-        finally:
-            if env is not None:
-                try:
-                    env.close()
-                except Exception:
-                    pass
-
-    def _no_render(self, why: str) -> None:
-        self._render_failed = True
-        warnings.warn(f"{self.name}: rendering unavailable, evaluation images skipped ({why})",
-                      RuntimeWarning, stacklevel=3)
+        return self._renderer(
+            lambda: SawyerTaskEnv(task, **self._kwargs(), render_mode="rgb_array",
+                                  camera=self.config.camera, size=self.config.render_size),
+            policy, context, seed, self.config.horizon, self.config.render_stride)
 
 
 class MWReach2(SawyerSuite):

@@ -66,20 +66,28 @@ def test_run_writes_the_run_folder_and_refuses_to_overwrite(tmp_path):
     assert (folder / "metrics.jsonl").read_bytes() == before
 
 
-def test_demos_resolves_like_run_with_the_suites_run_defaults(monkeypatch, tmp_path):
+def _register_grid2_variant(monkeypatch, tmp_path, name: str, module: str, cls: str,
+                            body: str) -> None:
+    """Register suite `name`: a Grid2 subclass `cls` with class body `body`, in a module written
+    to `tmp_path` and found through the mtirl.suites entry points."""
     import importlib.metadata as md
-    import sys
 
     from mtirl import registry
 
-    (tmp_path / "fewdemos_mod.py").write_text(
-        "from mtirl_tasks.grid2 import Grid2\n\n\nclass FewDemos(Grid2):\n"
-        "    run_defaults = {'demos': 3}\n")
+    (tmp_path / f"{module}.py").write_text(
+        f"from mtirl_tasks.grid2 import Grid2\n\n\nclass {cls}(Grid2):\n    {body}\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     real = registry._entry_points
-    extra = [md.EntryPoint("grid2-few", "fewdemos_mod:FewDemos", "mtirl.suites")]
+    extra = [md.EntryPoint(name, f"{module}:{cls}", "mtirl.suites")]
     monkeypatch.setattr(registry, "_entry_points",
                         lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+
+
+def test_demos_resolves_like_run_with_the_suites_run_defaults(monkeypatch, tmp_path):
+    import sys
+
+    _register_grid2_variant(monkeypatch, tmp_path, "grid2-few", "fewdemos_mod", "FewDemos",
+                            "run_defaults = {'demos': 3}")
     try:
         result = runner.invoke(app, ["demos", "--suite", "grid2-few"], terminal_width=300)
         assert result.exit_code == 0, result.output
@@ -93,21 +101,13 @@ def test_demos_resolves_like_run_with_the_suites_run_defaults(monkeypatch, tmp_p
 
 
 def test_a_suites_algorithm_defaults_apply_where_the_key_exists(monkeypatch, tmp_path):
-    import importlib.metadata as md
     import sys
 
-    from mtirl import registry
     from mtirl.errors import ConfigError
     from mtirl.runner import resolve
 
-    (tmp_path / "slowdisc_mod.py").write_text(
-        "from mtirl_tasks.grid2 import Grid2\n\n\nclass SlowDisc(Grid2):\n"
-        "    algo_defaults = {'disc_lr': '1e-4', 'beta': '0.5'}\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    real = registry._entry_points
-    extra = [md.EntryPoint("grid2-slow", "slowdisc_mod:SlowDisc", "mtirl.suites")]
-    monkeypatch.setattr(registry, "_entry_points",
-                        lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+    _register_grid2_variant(monkeypatch, tmp_path, "grid2-slow", "slowdisc_mod", "SlowDisc",
+                            "algo_defaults = {'disc_lr': '1e-4', 'beta': '0.5'}")
     try:
         sgail = resolve("sgail", "grid2-slow", 0, {})
         assert sgail.algo_config.disc_lr == 1e-4 and sgail.algo_config.beta == 0.5
