@@ -60,3 +60,21 @@ def trained_run(tmp_path_factory):
     """trained_run(algo, suite, seed, overrides, iterations) -> the folder of that run, trained
     once per session."""
     return lambda *args: _trained_run(tmp_path_factory, *args)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_maze_files_left():
+    """gymnasium-robotics writes each maze it builds to the temporary directory; after the whole
+    session none of those files (nor the suite's private folders for them) may remain."""
+    import glob
+    import tempfile
+
+    def maze_files():
+        root = tempfile.gettempdir()
+        return set(glob.glob(os.path.join(root, "ant_maze*.xml"))
+                   + glob.glob(os.path.join(root, "mtirl-maze-*")))
+
+    before = maze_files()
+    yield
+    left = maze_files() - before
+    assert not left, f"files left in the temporary directory: {sorted(left)}"

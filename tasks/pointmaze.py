@@ -1,0 +1,401 @@
+"""PointMaze suites: a force-actuated ball in gymnasium-robotics' mazes, several goal cells, one start.
+
+Two suites on gymnasium-robotics' ``PointMazeEnv`` (MuJoCo), each a family of tasks that share
+the maze and the start region and differ only in the goal cell, which the task variable c alone
+names (the goal is not in the observation):
+
+- ``maze2``: the U-maze, start cell (2, 3) (the middle of the U's open side), goals cell (1, 1)
+  (task ``top_left``) and cell (3, 1) (``bottom_left``), horizon 150. From the start the two
+  goals lie in opposite directions, so a policy that ignores c reaches at most one.
+- ``maze4``: the Medium maze, start cell (3, 3) (its central corridor), goals in its four
+  corners: cells (1, 1) ``top_left``, (1, 6) ``top_right``, (6, 1) ``bottom_left`` and (6, 6)
+  ``bottom_right``, each at the end of its own corridor; horizon 300.
+
+Cells are gymnasium-robotics' (row i, column j) of the maze map, row 0 at the top; a cell is one
+unit wide and cell (i, j)'s centre is at x = j + 0.5 - width / 2, y = height / 2 - (i + 0.5).
+
+Observation: gymnasium-robotics' ``observation`` only, the ball's (x, y, vx, vy), float32; its
+``achieved_goal`` and ``desired_goal`` are dropped. Action: force (x, y) in [-1, 1] (clipped by
+the environment, times its gear of 100). One step is 0.01 s; the environment clips each
+velocity to +-5 before stepping.
+
+Starts: the start cell's centre plus gymnasium-robotics' own uniform noise of +-``start_noise``
+(0.25) cell in x and y, drawn from the environment's seeded random stream. The environment adds
+the same noise to the goal; here the goal is put back on its cell's centre at every reset, so
+each task's goal is fixed.
+
+Success is gymnasium-robotics' ``info["success"]``: the ball within 0.45 of the goal. The episode
+terminates on success (absorbing state after it; ``terminate_on_success=false`` runs to the
+horizon) or is truncated at the horizon. The true reward is gymnasium-robotics' ``sparse`` one, 1
+within 0.45 of the goal and 0 elsewhere (``reward_type=dense`` gives its ``exp(-|ball - goal|)``,
+which is straight-line distance and ignores the walls).
+
+The expert is a breadth-first search over free cells from the goal cell and a PD controller
+towards the centre of the next cell on the shortest path (the goal itself once in its cell):
+``a = clip(10 (target - position) - 1 velocity, -1, 1)``.
+
+Rollout views are top-down: the walls as obstacles, the goals as targets of radius 0.45 (the
+success distance) and the ball's path. Episode metrics are the ball's final and minimum distance
+to the goal. V(s, c) maps are drawn on a lattice of ``value_map_resolution`` points per cell over
+the maze, the ball at rest.
+
+gymnasium-robotics writes every maze it builds to an XML file in the temporary directory and
+never removes it; this suite builds each environment inside a private temporary directory that
+it deletes as soon as the model is loaded.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import functools
+import io
+import os
+import sys
+import tempfile
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
+
+import gymnasium as gym
+import numpy as np
+import torch
+from mtirl_tasks._rendering import EpisodeRenderer
+
+from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, register_task_envs
+from mtirl.config import param
+from mtirl.vector import WorkerVectorEnv
+
+if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
+    os.environ["MUJOCO_GL"] = "egl"  # offscreen rendering without a display
+
+# gymnasium-robotics 1.4.2 prints, on import, a notice about its Adroit environments' rewards
+# (not used here) to stderr; it would follow every command that lists the suites.
+with warnings.catch_warnings(), contextlib.redirect_stderr(io.StringIO()):
+    warnings.simplefilter("ignore")
+    from gymnasium_robotics.envs.maze.maps import MEDIUM_MAZE, U_MAZE
+    from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
+
+OBS_DIM = 4
+SUCCESS_DISTANCE = 0.45
+"""gymnasium-robotics' success test: the ball within this distance of the goal."""
+KP, KD = 10.0, 1.0
+"""The expert's PD gains on position and velocity."""
+
+
+@dataclass(frozen=True)
+class MazeLayout:
+    """A suite's maze: gymnasium-robotics' map (1 = wall), the start cell and the goal cells."""
+
+    maze_map: tuple[tuple[int, ...], ...]
+    start: tuple[int, int]
+    goals: tuple[tuple[int, int], ...]
+
+    @property
+    def walls(self) -> np.ndarray:
+        """bool [rows, cols]: wall cells."""
+        return np.array(self.maze_map) == 1
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.maze_map), len(self.maze_map[0])
+
+    def centre(self, cells: np.ndarray) -> np.ndarray:
+        """xy [..., 2] of the centres of cells (row, col) [..., 2] (gymnasium-robotics' layout)."""
+        rows, cols = self.shape
+        cells = np.asarray(cells, dtype=np.float64)
+        return np.stack([cells[..., 1] + 0.5 - cols / 2, rows / 2 - (cells[..., 0] + 0.5)], -1)
+
+    def cell_of(self, xy: np.ndarray) -> np.ndarray:
+        """int (row, col) [..., 2] of the cells that contain points xy [..., 2]."""
+        rows, cols = self.shape
+        xy = np.asarray(xy, dtype=np.float64)
+        row = np.floor(rows / 2 - xy[..., 1]).astype(np.int64)
+        col = np.floor(xy[..., 0] + cols / 2).astype(np.int64)
+        return np.stack([np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)], -1)
+
+
+def _plain(maze_map: list[list[Any]]) -> tuple[tuple[int, ...], ...]:
+    return tuple(tuple(1 if v == 1 else 0 for v in row) for row in maze_map)
+
+
+LAYOUTS = {
+    "maze2": MazeLayout(_plain(U_MAZE), (2, 3), ((1, 1), (3, 1))),
+    "maze4": MazeLayout(_plain(MEDIUM_MAZE), (3, 3), ((1, 1), (1, 6), (6, 1), (6, 6))),
+}
+TASK_SPECS = {
+    "maze2": (TaskSpec("top_left", 0, (230, 51, 51)), TaskSpec("bottom_left", 1, (51, 102, 230))),
+    "maze4": (TaskSpec("top_left", 0, (230, 51, 51)), TaskSpec("top_right", 1, (51, 102, 230)),
+              TaskSpec("bottom_left", 2, (44, 160, 44)), TaskSpec("bottom_right", 3, (230, 140, 20))),
+}
+
+
+def next_targets(layout: MazeLayout, goal: tuple[int, int]) -> np.ndarray:
+    """float [rows, cols, 2]: where the expert steers from each free cell towards `goal`: the
+    centre of the neighbouring cell one step nearer on a shortest path (breadth-first search
+    over free cells, 4-connected), or the goal itself in the goal cell; NaN in walls and in
+    cells that cannot reach the goal."""
+    walls = layout.walls
+    rows, cols = walls.shape
+    dist = np.full((rows, cols), np.inf)
+    dist[goal] = 0
+    queue = collections.deque([goal])
+    moves = ((1, 0), (-1, 0), (0, 1), (0, -1))
+    while queue:
+        r, c = queue.popleft()
+        for dr, dc in moves:
+            n = (r + dr, c + dc)
+            if 0 <= n[0] < rows and 0 <= n[1] < cols and not walls[n] and dist[n] == np.inf:
+                dist[n] = dist[r, c] + 1
+                queue.append(n)
+    out = np.full((rows, cols, 2), np.nan)
+    for r in range(rows):
+        for c in range(cols):
+            if walls[r, c] or dist[r, c] == np.inf:
+                continue
+            if (r, c) == goal:
+                out[r, c] = layout.centre(np.array(goal))
+                continue
+            best = min(((r + dr, c + dc) for dr, dc in moves
+                        if 0 <= r + dr < rows and 0 <= c + dc < cols), key=lambda n: dist[n])
+            out[r, c] = layout.centre(np.array(best))
+    return out
+
+
+@contextlib.contextmanager
+def _private_tempdir() -> Iterator[None]:
+    """Route gymnasium-robotics' maze XML into a temporary directory removed on exit."""
+    with tempfile.TemporaryDirectory(prefix="mtirl-maze-") as private:
+        previous = tempfile.tempdir
+        tempfile.tempdir = private
+        try:
+            yield
+        finally:
+            tempfile.tempdir = previous
+
+
+class MazeTaskEnv(gym.Env):
+    """One task of a PointMaze suite as a gymnasium environment (``mtirl/Maze2TopLeft-v0`` ...).
+
+    Observation float32 (x, y, vx, vy), action float32 [2] in [-1, 1], terminated on success,
+    truncated after `horizon` steps; ``info`` holds ``success`` and ``position`` (the ball's xy).
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
+
+    def __init__(self, task: int = 0, suite: str = "maze2", horizon: int = 150,
+                 start_noise: float = 0.25, reward_type: str = "sparse",
+                 terminate_on_success: bool = True, render_mode: str | None = None,
+                 size: int = 240) -> None:
+        self.layout = LAYOUTS[suite]
+        self.task = int(task)
+        self.goal_cell = self.layout.goals[self.task]
+        self.goal = self.layout.centre(np.array(self.goal_cell))
+        self.horizon = int(horizon)
+        self.terminate_on_success = bool(terminate_on_success)
+        self.render_mode = render_mode
+        kwargs = ({"render_mode": "rgb_array", "width": size, "height": size}
+                  if render_mode == "rgb_array" else {})
+        with _private_tempdir():
+            self.env = PointMazeEnv(maze_map=[list(r) for r in self.layout.maze_map],
+                                    continuing_task=False, reward_type=reward_type, **kwargs)
+        self.env.position_noise_range = float(start_noise)
+        model = self.env.point_env.model
+        colour = np.asarray(TASK_SPECS[suite][self.task].color, dtype=np.float64) / 255
+        model.site_rgba[self.env.target_site_id] = (*colour, 0.8)
+        model.vis.quality.offsamples = 0  # no multisampling: software OpenGL is slow
+        rows, cols = self.layout.shape
+        self.env.point_env.mujoco_renderer.default_cam_config = {
+            "distance": 1.2 * max(rows, cols) + 1.5, "elevation": -90.0, "azimuth": 90.0,
+            "lookat": np.zeros(3)}
+        self._options = {"goal_cell": np.array(self.goal_cell), "reset_cell": np.array(self.layout.start)}
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._t = 0
+        self._reached = False
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        obs, _ = self.env.reset(seed=seed, options=self._options)
+        # gymnasium-robotics moved the goal by its noise: back to the cell's centre
+        self.env.goal = self.goal.copy()
+        self.env.update_target_site_pos()
+        self._t = 0
+        xy = obs["observation"][:2].copy()
+        self._reached = bool(np.linalg.norm(xy - self.goal) <= SUCCESS_DISTANCE)
+        return obs["observation"].astype(np.float32), {"success": self._reached, "position": xy}
+
+    def step(self, action):
+        obs, reward, _, _, info = self.env.step(np.asarray(action, dtype=np.float64))
+        self._t += 1
+        success = bool(info["success"])
+        self._reached |= success
+        return (obs["observation"].astype(np.float32), float(reward),
+                success and self.terminate_on_success, self._t >= self.horizon,
+                {"success": self._reached, "position": obs["observation"][:2].copy()})
+
+    def render(self) -> np.ndarray | None:
+        return self.env.render() if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        self.env.close()
+
+
+class _Maze2Env(MazeTaskEnv):
+    def __init__(self, task: int = 0, **kwargs: Any) -> None:
+        super().__init__(task, "maze2", **kwargs)
+
+
+class _Maze4Env(MazeTaskEnv):
+    def __init__(self, task: int = 0, **kwargs: Any) -> None:
+        super().__init__(task, "maze4", **kwargs)
+
+
+GYMNASIUM_IDS = (register_task_envs("Maze2", TASK_SPECS["maze2"], _Maze2Env)
+                 + register_task_envs("Maze4", TASK_SPECS["maze4"], _Maze4Env))
+
+
+class MazeExpert:
+    """Shortest path over cells and PD control towards the next cell's centre (deterministic)."""
+
+    def __init__(self, suite: str, kp: float = KP, kd: float = KD) -> None:
+        self.layout = LAYOUTS[suite]
+        self.targets = np.stack([next_targets(self.layout, g) for g in self.layout.goals])
+        self.kp, self.kd = kp, kd
+
+    def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        o = obs.numpy().astype(np.float64)
+        pos, vel = o[:, :2], o[:, 2:4]
+        cell = self.layout.cell_of(pos)
+        target = self.targets[context.argmax(-1).numpy(), cell[:, 0], cell[:, 1]]
+        action = np.clip(self.kp * (target - pos) - self.kd * vel, -1.0, 1.0)
+        return torch.as_tensor(np.nan_to_num(action), dtype=torch.float32)
+
+
+@dataclass(frozen=True)
+class MazeConfig:
+    """Settings of a PointMaze suite."""
+
+    horizon: int = param(150, "episode length (steps of 0.01 s)", ge=1)
+    start_noise: float = param(0.25, "uniform noise on the start position, +- this (cells)", ge=0.0,
+                               le=0.4)
+    reward_type: Literal["sparse", "dense"] = param(
+        "sparse", "the true reward: sparse (1 within 0.45 of the goal) or dense (exp(-distance), "
+        "ignoring the walls)", choices=("sparse", "dense"))
+    terminate_on_success: bool = param(True, "end the episode on success (absorbing state after "
+                                       "it); false: run to the horizon")
+    workers: int = param(0, "processes stepping the environments (0 = this process)", ge=0)
+    value_map_resolution: int = param(4, "V(s, c) lattice points per cell side", ge=1)
+    render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
+    render_stride: int = param(2, "render every k-th step of an episode (the last step is always "
+                               "drawn)", ge=1)
+
+
+@dataclass(frozen=True)
+class Maze4Config(MazeConfig):
+    """Settings of maze4 (a longer horizon: the far corner takes the expert ~120 steps)."""
+
+    horizon: int = param(300, "episode length (steps of 0.01 s)", ge=1)
+
+
+class PointMazeSuite(Suite):
+    """A PointMaze suite (see the module docstring); subclasses name it."""
+
+    Config: ClassVar[type] = MazeConfig
+    name: ClassVar[str]
+    can_render = True
+    run_defaults: ClassVar[dict[str, Any]] = {"success_bar": 0.95}
+    """38/40 per task counts as solved."""
+
+    def __init__(self, config: MazeConfig | None = None) -> None:
+        super().__init__(config or self.Config())
+        self.layout = LAYOUTS[self.name]
+        self.spec = SuiteSpec(
+            name=self.name, tasks=TASK_SPECS[self.name],
+            observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
+            action_space=gym.spaces.Box(-1.0, 1.0, (2,), np.float32), horizon=self.config.horizon)
+        self._renderer = EpisodeRenderer(self.name)
+
+    def _kwargs(self) -> dict[str, Any]:
+        c = self.config
+        return {"suite": self.name, "horizon": c.horizon, "start_noise": c.start_noise,
+                "reward_type": c.reward_type, "terminate_on_success": c.terminate_on_success}
+
+    def versions(self) -> dict[str, str]:
+        from importlib.metadata import version
+
+        import mujoco
+
+        return {"mujoco": mujoco.__version__, "gymnasium-robotics": version("gymnasium-robotics")}
+
+    def make_env(self, envs_per_task: int, seed: int) -> WorkerVectorEnv:
+        task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
+        kwargs = self._kwargs()
+        factories = [functools.partial(MazeTaskEnv, int(t), **kwargs) for t in task_ids]
+        env = WorkerVectorEnv(factories, task_ids, workers=min(self.config.workers, len(task_ids)),
+                              preload=[__name__])
+        env.reset(seed=seed)
+        return env
+
+    def expert(self) -> Policy:
+        return MazeExpert(self.name)
+
+    def goals(self) -> np.ndarray:
+        """float [n_tasks, 2]: each task's goal (its cell's centre)."""
+        return self.layout.centre(np.array(self.layout.goals))
+
+    def scene(self) -> Scene:
+        rows, cols = self.layout.shape
+        walls = np.argwhere(self.layout.walls)
+        corners = self.layout.centre(walls) - 0.5
+        obstacles = np.concatenate([corners, np.ones_like(corners)], -1).astype(np.float32)
+        return Scene(bounds=(-cols / 2, -rows / 2, cols / 2, rows / 2), obstacles=obstacles,
+                     targets=self.goals().astype(np.float32), target_radius=SUCCESS_DISTANCE,
+                     line_radius=0.03)
+
+    def value_map(self) -> ValueMapSpec:
+        """The ball at rest at `value_map_resolution` x `value_map_resolution` points per cell;
+        row 0 of the image is the top of the maze."""
+        rows, cols = self.layout.shape
+        k = self.config.value_map_resolution
+        ys = rows / 2 - (np.arange(rows * k) + 0.5) / k
+        xs = (np.arange(cols * k) + 0.5) / k - cols / 2
+        yy, xx = np.meshgrid(ys, xs, indexing="ij")
+        xy = np.stack([xx.ravel(), yy.ravel()], -1)
+        obs = np.concatenate([xy, np.zeros_like(xy)], -1).astype(np.float32)
+        cells = self.layout.cell_of(xy)
+        mask = ~self.layout.walls[cells[:, 0], cells[:, 1]]
+        return ValueMapSpec(obs=obs, mask=mask.reshape(rows * k, cols * k))
+
+    def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
+                        task: np.ndarray) -> dict[str, np.ndarray]:
+        """Final and minimum distance of the ball to the goal."""
+        if positions is None:
+            return {}
+        dist = np.linalg.norm(positions - self.goals()[task][None], axis=-1)  # [T+1, N]
+        inside = np.arange(len(positions))[:, None] <= length[None]
+        final = dist[np.minimum(length, len(positions) - 1), np.arange(len(task))]
+        return {"final_distance": final, "min_distance": np.where(inside, dist, np.inf).min(0)}
+
+    def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
+        """uint8 frames [F, H, W, 3] of one greedy episode, top-down (the start, every
+        ``render_stride``-th step and the last), or None without OpenGL."""
+        return self._renderer(
+            lambda: MazeTaskEnv(task, **self._kwargs(), render_mode="rgb_array",
+                                size=self.config.render_size),
+            policy, context, seed, self.config.horizon, self.config.render_stride)
+
+
+class Maze2(PointMazeSuite):
+    """The U-maze: from the middle of its open side to the top-left or the bottom-left cell."""
+
+    name = "maze2"
+
+
+class Maze4(PointMazeSuite):
+    """The Medium maze: from its central corridor to any of its four corners."""
+
+    name = "maze4"
+    Config = Maze4Config
