@@ -20,4 +20,4 @@ for algo in airl infogail; do
 done
 mtirl report "$out"   # rliable table over seeds: $out/table.md, table.csv, curves.png
 cp "$out/table.md" results/metaworld/report.md
-python results/metaworld/make_tables.py "$out" results/metaworld
+python results/suite_tables.py "$out" results/metaworld --title "Meta-World results"

@@ -20,8 +20,8 @@ from mtirl_tasks.pointmaze import (
 )
 
 from mtirl.config import build_config
-from mtirl.errors import ConfigError
 from mtirl.demos import demo_key
+from mtirl.errors import ConfigError
 from mtirl.rollout import collect
 from mtirl.testing import check_suite
 

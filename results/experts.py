@@ -1,14 +1,14 @@
-"""Success of Meta-World's scripted experts in the mtirl suites: 40 random starts per task.
+"""Success of suites' experts: 40 random starts per task.
 
-    python results/metaworld/experts.py [OUT]      (default: results/metaworld/experts.md)
+    python results/experts.py OUT SUITE [SUITE ...] [--title TITLE]
 
-Each suite at its defaults (horizon 150, start jitter, termination on success); the starts come
-from seed 123, which no run uses for its demonstrations (those use demo_seed 0).
+Each suite at its defaults (horizon, start noise, termination on success); the starts come from
+seed 123, which no run uses for its demonstrations (those use demo_seed 0).
 """
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 import torch
@@ -16,17 +16,20 @@ import torch
 from mtirl import registry
 from mtirl.rollout import collect
 
-SUITES = ("mw-reach2", "mw-push2", "mw-mt10")
-
 
 def main() -> None:
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).resolve().parent / "experts.md"
-    lines = ["# Meta-World experts: successes from 40 random starts per task", "",
-             "`python results/metaworld/experts.py`: each suite at its defaults (horizon 150, "
-             "success at any step, the episode ends on success); starts from seed 123.", "",
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out", type=Path, help="the markdown file to write")
+    ap.add_argument("suites", nargs="+")
+    ap.add_argument("--title", default="Experts")
+    args = ap.parse_args()
+    lines = [f"# {args.title}: successes from 40 random starts per task", "",
+             f"`python results/experts.py {args.out} {' '.join(args.suites)} --title \"{args.title}\"`: "
+             "each suite at its defaults (its horizon, success at any step, the episode ends on "
+             "success); starts from seed 123.", "",
              "| suite | task | successes | median steps to success | most steps |",
              "|---|---|---:|---:|---:|"]
-    for name in SUITES:
+    for name in args.suites:
         suite = registry.load_suite(name)()
         env = suite.make_env(40, 123)
         try:
@@ -43,7 +46,7 @@ def main() -> None:
                          f"| {int(won.median()) if len(won) else '-'} "
                          f"| {int(batch.length[mask].max())} |")
             print(lines[-1], flush=True)
-    out.write_text("\n".join(lines) + "\n")
+    args.out.write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

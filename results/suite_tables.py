@@ -1,6 +1,7 @@
-"""Tables and curves of the Meta-World runs, from the run folders results/metaworld/run.sh writes.
+"""Tables and curves of a results folder's runs (Meta-World, PointMaze), from the run folders
+its ``run.sh`` writes.
 
-    python results/metaworld/make_tables.py [RUNS] [OUT]     (defaults: runs/metaworld, here)
+    python results/suite_tables.py RUNS OUT [--title TITLE]
 
 Writes ``table.md`` (per suite, algorithm and seed: final greedy successes per task out of 40,
 the best evaluation, the first evaluation at the bar and the first of 3 in a row there, wall
@@ -9,9 +10,9 @@ time) and ``curves-<suite>.png`` (greedy success per task against iteration, eve
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
-import sys
 from pathlib import Path
 
 import matplotlib
@@ -21,8 +22,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from mtirl.evaluation import reaches  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
-ORDER = ("sgail", "airl", "infogail")
+ORDER = ("sgail", "airl", "infogail", "cgail")
+SUITE_ORDER = ("mw-reach2", "mw-push2", "mw-mt10", "maze2", "maze4")
 
 
 def runs(folder: Path) -> dict[str, dict[str, list[Path]]]:
@@ -145,19 +146,22 @@ def curves(suite: str, by_algo: dict[str, list[Path]], out: Path) -> None:
 
 
 def main() -> None:
-    folder = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("runs/metaworld")
-    out = Path(sys.argv[2]) if len(sys.argv) > 2 else HERE
-    out.mkdir(parents=True, exist_ok=True)
-    found = runs(folder)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", type=Path, help="the folder run.sh trained into")
+    ap.add_argument("out", type=Path, help="where table.md and curves-<suite>.png go")
+    ap.add_argument("--title", default="Results")
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    found = runs(args.runs)
     if not found:
-        raise SystemExit(f"no complete runs under {folder}")
-    lines = ["# Meta-World results", "", f"From `python results/metaworld/make_tables.py {folder}`; "
+        raise SystemExit(f"no complete runs under {args.runs}")
+    lines = [f"# {args.title}", "",
+             f"From `python results/suite_tables.py {args.runs} {args.out} --title \"{args.title}\"`; "
              "greedy evaluation on 40 random starts per task; the bar is 38/40 on every task.", ""]
-    for suite in ("mw-reach2", "mw-push2", "mw-mt10"):
-        if suite in found:
-            lines += table(suite, found[suite])
-            curves(suite, found[suite], out)
-    (out / "table.md").write_text("\n".join(lines) + "\n")
+    for suite in sorted(found, key=lambda s: SUITE_ORDER.index(s) if s in SUITE_ORDER else 99):
+        lines += table(suite, found[suite])
+        curves(suite, found[suite], args.out)
+    (args.out / "table.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
