@@ -1,19 +1,18 @@
 #!/usr/bin/env bash
 # The PointMaze results, one training at a time (never two side by side on the two cores).
-# Usage (from the repository root): bash results/pointmaze/run.sh [OUT]
-# Every run uses the suite's and the algorithm's defaults (150 iterations, 64 episodes per task).
+# Usage (from the repository root): bash results/pointmaze/run.sh [OUT] [MAZE4_ITERATIONS]
+# Every run uses the suite's and the algorithm's defaults (64 episodes per task per iteration,
+# 150 iterations on maze2); maze4 runs MAZE4_ITERATIONS (default 60) iterations of its defaults.
+# --resume keeps finished runs and continues interrupted ones.
 set -euo pipefail
 out=${1:-runs/pointmaze}
-for seed in 0 1 2; do
-  mtirl run --algo sgail --suite maze2 --seed "$seed" --out "$out"
-done
-mtirl run --algo sgail --suite maze4 --seed 0 --out "$out"
-for algo in airl infogail cgail; do
+maze4_iterations=${2:-60}
+for algo in sgail airl infogail cgail; do
   for seed in 0 1 2; do
-    mtirl run --algo "$algo" --suite maze2 --seed "$seed" --out "$out"
+    mtirl run --algo "$algo" --suite maze2 --seed "$seed" --out "$out" --resume
   done
 done
-for seed in ${MAZE4_MORE_SEEDS:-1 2}; do
-  mtirl run --algo sgail --suite maze4 --seed "$seed" --out "$out"
+for seed in ${MAZE4_SEEDS:-0}; do
+  mtirl run --algo sgail --suite maze4 --seed "$seed" --iterations "$maze4_iterations" --out "$out" --resume
 done
 python results/suite_tables.py "$out" results/pointmaze --title "PointMaze results"
