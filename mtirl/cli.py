@@ -478,6 +478,74 @@ def report(folder: Annotated[Path, typer.Argument(help="a matrix folder")]) -> N
         console.print(f"wrote {p}", soft_wrap=True)
 
 
+@app.command()
+def view(
+    folder: Annotated[Path, typer.Argument(help="a run or matrix folder, or one .rrd file")],
+    web: Annotated[bool, typer.Option("--web", help="serve the web viewer for a browser (for "
+                                      "machines without a display, or remote ones)")] = False,
+    port: Annotated[int, typer.Option(help="gRPC port of the served recordings (--web)")] = 9876,
+    web_port: Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")] = 9090,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print the viewer command and "
+                                          "exit")] = False,
+) -> None:
+    """Open every recording under FOLDER in one Rerun viewer (each suite keeps its own layout)."""
+    import signal
+    import subprocess
+
+    from mtirl.review import find_recordings, has_display, viewer_command, web_url
+
+    try:
+        paths = find_recordings(folder)
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    command = viewer_command(paths, web=web, port=port, web_port=web_port)
+    if dry_run:
+        console.print(" ".join(command), soft_wrap=True, highlight=False)
+        return
+    if not web and not has_display():
+        raise _fail(MtirlError("no display here (DISPLAY is not set): use `mtirl view "
+                               f"{folder} --web` and open the address it prints in a browser"))
+    console.print(f"{len(paths)} recording(s) under {folder}", highlight=False)
+    if web:
+        console.print(f"open {web_url(port, web_port)} in a browser (Ctrl-C stops); from another "
+                      f"machine forward the ports first: ssh -L {web_port}:127.0.0.1:{web_port} "
+                      f"-L {port}:127.0.0.1:{port} HOST", soft_wrap=True, highlight=False)
+    from mtirl.review import stop
+
+    # its own process group: Ctrl-C or SIGTERM here stop the viewer and the binary its
+    # launcher starts (they would otherwise outlive this process)
+    viewer = subprocess.Popen(command, start_new_session=True)
+    signal.signal(signal.SIGTERM, lambda *_: stop(viewer))
+    try:
+        code = viewer.wait()
+    except KeyboardInterrupt:
+        stop(viewer)
+        code = 130
+    raise typer.Exit(code)
+
+
+@app.command()
+def compare(
+    folder: Annotated[Path, typer.Argument(help="a matrix folder (suite/algo/seedN runs)")],
+    out: Annotated[Path | None, typer.Option(help="the recording to write "
+                                             "(default FOLDER/compare.rrd)")] = None,
+) -> None:
+    """One recording of a whole matrix: per suite and task, every algorithm's greedy success
+    (mean over seeds, band from the worst to the best seed) on one 0-1 axis."""
+    from mtirl.review import comparison_table, write_comparison
+
+    try:
+        table = comparison_table(folder)
+        path = write_comparison(folder, out)
+    except MtirlError as exc:
+        raise _fail(exc) from None
+    for suite, tasks in table.items():
+        algos = {a: len(s) for t in tasks.values() for a, s in t.items()}
+        console.print(f"{suite}: {len(tasks)} tasks; " + ", ".join(
+            f"{a} ({n} seeds)" for a, n in algos.items()), highlight=False)
+    console.print(f"wrote {path}; open it with: mtirl view {path}", soft_wrap=True, highlight=False)
+
+
 def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     return f"warning: {message}\n"
 

@@ -1,10 +1,22 @@
 """The Rerun recording (with its blueprint), and readers of what a run wrote.
 
-Rerun layout (timeline ``iteration``):
-    train/<group>/<name>        scalars from the algorithm (losses, entropy, beta ...)
-    eval/<task>/<name>          success and true return per task
+Rerun layout (timeline ``iteration``; application id ``mtirl-<suite>``, so that recordings of
+different suites opened together each keep their own layout):
+    run                         the run's name (also the recording's name in the viewer)
+    train/<group>/<name>        scalars from the algorithm (disc/loss, gen/kl, beta ...); the
+                                metric ``train/<task>/success`` is ``train/<task>/success``
+    eval/<task>/<name>          success, true return and the suite's metrics per task, each
+                                series drawn in the task's colour and named after the task
     rollouts/<task>/...         evaluation paths as 2-D line strips over the suite's scene
-    value/<task>                V(s, c) heatmaps, when the suite has a 2-D state lattice
+    value/<task>                V(s, c) images with their colour scale drawn in
+    render/<task>/iteration_<k> the rendered greedy episode of iteration k, one image per step
+                                on the ``frame`` timeline (each evaluated episode its own entity)
+
+The blueprint groups views by quantity, not by prefix: on the ``overview`` tab the greedy
+success of every task on a fixed 0-1 axis (the paper's figure), the returns, one view per suite
+metric, the rollouts and the latest rendered episodes; on ``training`` one view per algorithm
+quantity (each on its own scale); ``V(s, c)`` and ``episodes`` (every rendered episode, to play
+on the ``frame`` timeline). It is sent again whenever a new quantity or episode appears.
 """
 
 from __future__ import annotations
@@ -40,28 +52,135 @@ def _rgba(color: Sequence[int], alpha: int = 255) -> tuple[int, int, int, int]:
     return (int(color[0]), int(color[1]), int(color[2]), alpha)
 
 
+SUCCESS_KEYS = ("success", "success_sampled", "success_all_starts")
+"""Evaluation quantities in [0, 1], drawn on a fixed 0-1 axis."""
+RETURN_KEYS = ("return", "return_sampled")
+_TRAIN_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                  (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127))
+
+
+def application_id(spec: SuiteSpec) -> str:
+    """``mtirl-<suite>``: the viewer keeps one default layout per application id."""
+    return f"mtirl-{spec.name}"
+
+
+def metric_entity(key: str) -> str:
+    """Where a metric key is logged: ``eval/...`` and ``train/...`` as they are, every other
+    key under ``train/`` (``disc/loss`` -> ``train/disc/loss``)."""
+    return key if key.startswith(("eval/", "train/")) else f"train/{key}"
+
+
+def _series(paths: list[str], name: str, *, unit_range: bool = False) -> rrb.TimeSeriesView:
+    axis = rrb.ScalarAxis(range=(-0.02, 1.02), zoom_lock=False) if unit_range else None
+    return rrb.TimeSeriesView(origin="/", contents=[f"+ /{p}" for p in paths], name=name,
+                              axis_y=axis)
+
+
+def _is_reward_measure(quantity: str) -> bool:
+    return quantity.startswith(("reward_", "policy_success_"))
+
+
 def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
-              has_frames: bool = False) -> rrb.Blueprint:
-    """Curves on top (discriminator, generator, evaluation); rollouts and value maps below."""
-    curves = rrb.Horizontal(
-        rrb.TimeSeriesView(origin="/eval", name="evaluation"),
-        rrb.TimeSeriesView(origin="/train/disc", name="discriminator"),
-        rrb.TimeSeriesView(origin="/train/gen", name="generator"),
-    )
-    rows: list[Any] = [curves]
+              metric_keys: Sequence[str] = (),
+              episodes: Sequence[tuple[str, int]] = ()) -> rrb.Blueprint:
+    """The run's layout from what it has logged so far (see the module docstring).
+
+    `metric_keys` are metric keys (``eval/red/success``, ``disc/loss``); `episodes` the
+    (task, iteration) of each rendered episode.
+    """
+    names = [t.name for t in spec.tasks]
+    evals: dict[str, list[str]] = {}  # quantity -> its per-task entities
+    train_success: list[str] = []
+    training: list[str] = []
+    for key in metric_keys:
+        parts = key.split("/")
+        if len(parts) == 3 and parts[0] == "eval" and parts[1] in names:
+            evals.setdefault(parts[2], []).append(key)
+        elif len(parts) == 3 and parts[0] == "train" and parts[1] in names and parts[2] == "success":
+            train_success.append(key)
+        else:
+            training.append(metric_entity(key))
+    success = _series(evals.get("success", [f"eval/{n}/success" for n in names]),
+                      "success per task (greedy, 0-1)", unit_range=True)
+    others: list[Any] = [_series(evals[q], q.replace("_", " "), unit_range=True)
+                         for q in SUCCESS_KEYS[1:] if q in evals]
+    others += [_series(evals[q], q.replace("_", " ")) for q in RETURN_KEYS if q in evals]
+    others += [_series(paths, q.replace("_", " ")) for q, paths in evals.items()
+               if q not in SUCCESS_KEYS + RETURN_KEYS and not _is_reward_measure(q)]
+    top: Any = (rrb.Horizontal(success, rrb.Grid(*others, grid_columns=min(len(others), 3)),
+                               column_shares=[2.0, min(len(others), 3)])
+                if others else success)
+    overview: list[Any] = [top]
+    shares = [2.0]
     if has_scene:
-        rows.append(rrb.Horizontal(*[
-            rrb.Spatial2DView(origin=f"/rollouts/{t.name}", name=f"rollouts: {t.name}")
-            for t in spec.tasks]))
+        overview.append(rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/rollouts/{n}", name=f"rollouts: {n}") for n in names]))
+        shares.append(3.0)
+    shown = []  # the first and the latest rendered episode of each task
+    for n in names:
+        its = sorted(it for task, it in episodes if task == n)
+        shown += [(n, it) for it in dict.fromkeys(its[:1] + its[-1:])]
+    if shown:
+        overview.append(rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/render/{n}/iteration_{it}", name=f"episode: {n}, iteration {it}")
+            for n, it in shown]))
+        shares.append(2.0)
+    tabs: list[Any] = [rrb.Vertical(*overview, row_shares=shares, name="overview")]
+    if training or train_success:
+        views = ([_series(train_success, "success per task (training episodes, 0-1)",
+                          unit_range=True)] if train_success else [])
+        views += [_series([p], p.removeprefix("train/")) for p in sorted(training)]
+        tabs.append(rrb.Grid(*views, name="training"))
+    measures = {q: paths for q, paths in evals.items() if _is_reward_measure(q)}
+    if measures:
+        tabs.append(rrb.Grid(*[_series(paths, q.replace("_", " "), unit_range="success" in q)
+                               for q, paths in measures.items()], name="reward recovery"))
     if has_values:
-        rows.append(rrb.Horizontal(*[
-            rrb.Spatial2DView(origin=f"/value/{t.name}", name=f"V(s, c={t.name})")
-            for t in spec.tasks]))
-    if has_frames:
-        rows.append(rrb.Horizontal(*[
-            rrb.Spatial2DView(origin=f"/render/{t.name}", name=f"episode: {t.name}")
-            for t in spec.tasks]))
-    return rrb.Blueprint(rrb.Vertical(*rows), collapse_panels=True)
+        tabs.append(rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/value/{n}", name=f"V(s, c={n})") for n in names],
+            name="V(s, c)"))
+    if episodes:
+        tabs.append(rrb.Grid(*[
+            rrb.Spatial2DView(origin=f"/render/{task}/iteration_{it}", name=f"{task}, iteration {it}")
+            for task, it in sorted(episodes, key=lambda e: (names.index(e[0]), e[1]))],
+            grid_columns=len({it for _, it in episodes}), name="episodes (frame timeline)"))
+    # The left panel lists the open recordings by run name; the time panel stays (collapsed to
+    # its scrubber) for playing episodes on the frame timeline.
+    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), rrb.BlueprintPanel(state="expanded"),
+                         rrb.SelectionPanel(state="collapsed"), rrb.TimePanel(state="collapsed"))
+
+
+def read_layout(path: Path) -> list[dict[str, Any]]:
+    """The views of the newest blueprint in a recording file, as dicts with ``name``,
+    ``origin``, ``kind`` (``TimeSeries``, ``2D``) and ``contents`` (query lines); for tests and
+    tools (the viewer applies the newest default blueprint)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    newest: list[tuple[str, Any]] = []
+    stamp = None
+    for store in reader.blueprints():
+        chunks = [(str(c.entity_path), c.to_record_batch()) for c in reader.stream(store=store)]
+        t = max(max(b.column("log_time").to_pylist()) for _, b in chunks)
+        if stamp is None or t > stamp:
+            newest, stamp = chunks, t
+
+    def last(batch: Any, column: str) -> Any:
+        value = batch.column(column).to_pylist()[-1]
+        return value[0] if isinstance(value, list) and len(value) == 1 else value
+
+    views: dict[str, dict[str, Any]] = {}
+    for entity, batch in newest:
+        cols = batch.schema.names
+        if "ViewBlueprint:class_identifier" in cols:
+            view = views.setdefault(entity, {"contents": []})
+            view.update(name=last(batch, "ViewBlueprint:display_name"),
+                        origin=last(batch, "ViewBlueprint:space_origin"),
+                        kind=last(batch, "ViewBlueprint:class_identifier"))
+        elif "ViewContents:query" in cols:
+            views.setdefault(entity.rsplit("/", 1)[0], {})["contents"] = list(
+                batch.column("ViewContents:query").to_pylist()[-1])
+    return list(views.values())
 
 
 class Recorder:
@@ -72,19 +191,34 @@ class Recorder:
         self.path = path
         self.spec = spec
         self.scene = scene
+        self.has_values = has_values  # (rendered episodes get their views as they arrive)
         # Rows are batched into chunks for up to 2 s: each chunk carries about a kilobyte of
         # schema, so per-row chunks would make a 150-iteration recording several MB.
         batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=2),
                                         flush_num_bytes=8 * 1024 * 1024, flush_num_rows=1_000_000)
-        self.rec = rr.RecordingStream("mtirl", recording_id=recording_id or str(uuid.uuid4()),
+        self.rec = rr.RecordingStream(application_id(spec),
+                                      recording_id=recording_id or str(uuid.uuid4()),
                                       batcher_config=batcher)
-        self.rec.save(str(path), default_blueprint=blueprint(
-            spec, has_scene=scene is not None, has_values=has_values, has_frames=has_frames))
+        self._keys: list[str] = []
+        self._episodes: list[tuple[str, int]] = []
+        self._iteration = 0
+        self._dirty = False
+        self.rec.save(str(path), default_blueprint=self._blueprint())
+        self.rec.send_recording_name(run_name)
         self.rec.log("run", rr.TextDocument(run_name), static=True)
-        for task in spec.tasks:
-            self.rec.log(f"eval/{task.name}", rr.SeriesLines(colors=[_rgba(task.color)]), static=True)
         if scene is not None:
             self._log_scene(scene)
+
+    def _blueprint(self) -> rrb.Blueprint:
+        return blueprint(self.spec, has_scene=self.scene is not None, has_values=self.has_values,
+                         metric_keys=self._keys, episodes=self._episodes)
+
+    def _relayout(self) -> None:
+        """Send the layout again, once new quantities or episodes have appeared (at most once
+        per iteration: each send is a new small blueprint store in the file)."""
+        if self._dirty:
+            self.rec.send_blueprint(self._blueprint(), make_active=False, make_default=True)
+            self._dirty = False
 
     def _log_scene(self, scene: Scene) -> None:
         x0, y0, x1, y1 = scene.bounds
@@ -98,69 +232,125 @@ class Recorder:
                 self.rec.log(f"{base}/obstacles", rr.Boxes2D(
                     mins=mins, sizes=scene.obstacles[:, 2:],
                     colors=[(70, 70, 90, 255)]), static=True)
+            # this view's own goal in its colour; the other tasks' goals grey (no labels: the
+            # view's name says the task, and labels would cover the paths)
             self.rec.log(f"{base}/targets", rr.Points2D(
                 _screen(scene.targets), radii=scene.target_radius,
-                colors=[_rgba(t.color) for t in self.spec.tasks],
-                labels=[t.name for t in self.spec.tasks]), static=True)
+                colors=[_rgba(t.color) if t.index == task.index else (150, 150, 150, 255)
+                        for t in self.spec.tasks]), static=True)
 
     def config(self, config: Mapping[str, Any]) -> None:
         """The resolved configuration, once, as a static JSON text document."""
         self.rec.log("config", rr.TextDocument(json.dumps(dict(config), indent=2)), static=True)
 
     def set_iteration(self, iteration: int) -> None:
+        if int(iteration) != self._iteration:
+            self._relayout()
+        self._iteration = int(iteration)
         self.rec.set_time("iteration", sequence=iteration)
 
+    def _style(self, key: str) -> None:
+        """Static series styling of a new metric: the task's colour and name for per-task
+        quantities, a palette colour for the others."""
+        parts = key.split("/")
+        tasks = {t.name: t for t in self.spec.tasks}
+        if len(parts) == 3 and parts[0] in ("eval", "train") and parts[1] in tasks:
+            task = tasks[parts[1]]
+            style = rr.SeriesLines(colors=[_rgba(task.color)], names=[task.name])
+        else:
+            colour = _TRAIN_PALETTE[len([k for k in self._keys if not k.startswith("eval/")])
+                                    % len(_TRAIN_PALETTE)]
+            style = rr.SeriesLines(colors=[_rgba(colour)], names=[parts[-1]])
+        self.rec.log(metric_entity(key), style, static=True)
+
     def scalars(self, metrics: Mapping[str, float]) -> None:
+        new = False
         for key, value in metrics.items():
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 continue
-            entity = key if key.startswith("eval/") else f"train/{key}"
-            self.rec.log(entity, rr.Scalars(float(value)))
+            if key not in self._keys:
+                self._style(key)
+                self._keys.append(key)
+                new = True
+            self.rec.log(metric_entity(key), rr.Scalars(float(value)))
+        self._dirty |= new
 
     def rollouts(self, task_ids: np.ndarray, positions: np.ndarray, lengths: np.ndarray,
                  success: np.ndarray) -> None:
         """positions [T+1, N, 2 or 3] (x and y are drawn); episode i drawn up to its length;
-        failures drawn faded."""
+        failures pale and thinner (a pale tint rather than transparency, which the viewer's
+        lines do not blend on its light theme)."""
         width = self.scene.line_radius if self.scene is not None else 0.06
         positions = _screen(positions[..., :2])
         for task in self.spec.tasks:
             idx = np.flatnonzero(task_ids == task.index)
             strips = [positions[: lengths[i] + 1, i] for i in idx]
-            colors = [_rgba(task.color, 230 if success[i] else 70) for i in idx]
+            pale = _rgba(_pale(task.color))
+            colors = [_rgba(task.color) if success[i] else pale for i in idx]
+            radii = [width if success[i] else 0.6 * width for i in idx]
             self.rec.log(f"rollouts/{task.name}/paths",
-                         rr.LineStrips2D(strips, colors=colors, radii=width))
+                         rr.LineStrips2D(strips, colors=colors, radii=radii))
             self.rec.log(f"rollouts/{task.name}/starts",
                          rr.Points2D([positions[0, i] for i in idx], colors=colors, radii=2 * width))
 
     def frames(self, name: str, frames: np.ndarray, *, jpeg_quality: int = 85) -> None:
-        """An image sequence (uint8 [F, H, W, 3]) under ``render/<name>``, one frame per step of
-        the ``frame`` timeline at the current iteration; JPEG-compressed to stay small."""
+        """An episode (uint8 [F, H, W, 3]) under ``render/<name>/iteration_<k>``, frame i at
+        step i of the ``frame`` timeline (and at the current iteration: on the iteration
+        timeline the entity shows the episode's last frame); JPEG-compressed to stay small."""
+        entity = f"render/{name}/iteration_{self._iteration}"
         for i, frame in enumerate(frames):
             self.rec.set_time("frame", sequence=i)
-            self.rec.log(f"render/{name}", rr.Image(frame).compress(jpeg_quality=jpeg_quality))
+            self.rec.log(entity, rr.Image(frame).compress(jpeg_quality=jpeg_quality))
         self.rec.disable_timeline("frame")
+        if (name, self._iteration) not in self._episodes:
+            self._episodes.append((name, self._iteration))
+            self._dirty = True
 
-    def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray, scale: int = 1) -> None:
-        """One RGB image per task; obstacles are black. Colour range per map (viridis)."""
-        import matplotlib
-
-        cmap = matplotlib.colormaps["viridis"]
-        for name, v in values.items():
-            grid = v.reshape(mask.shape)
-            lo, hi = float(grid[mask].min()), float(grid[mask].max())
-            norm = (grid - lo) / (hi - lo if hi > lo else 1.0)
-            rgb = (cmap(norm)[..., :3] * 255).astype(np.uint8)
-            rgb[~mask] = 0
-            img = np.repeat(np.repeat(rgb, scale, 0), scale, 1)
-            self.rec.log(f"value/{name}", rr.Image(img))
-            self.rec.log(f"value/{name}/range", rr.TextDocument(f"V from {lo:.3f} to {hi:.3f}"))
+    def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray) -> None:
+        """One image per task: V(s, c) on one colour scale shared by the tasks at this
+        iteration, drawn with its colour bar and range (obstacles grey)."""
+        grids = {name: v.reshape(mask.shape) for name, v in values.items()}
+        lo = min(float(g[mask].min()) for g in grids.values())
+        hi = max(float(g[mask].max()) for g in grids.values())
+        for name, grid in grids.items():
+            self.rec.log(f"value/{name}", rr.Image(value_image(
+                grid, mask, lo, hi, f"V(s, c={name}), iteration {self._iteration}")))
 
     def text(self, message: str) -> None:
         self.rec.log("log", rr.TextLog(message))
 
     def close(self) -> None:
+        self._relayout()
         self.rec.flush()
         self.rec.disconnect()
+
+
+def _pale(color: Sequence[int], amount: float = 0.65) -> tuple[int, int, int]:
+    """`color` mixed with light grey: readable as 'failed' on the dark and the light theme."""
+    grey = np.array((205, 205, 205))
+    return tuple(int(v) for v in (1 - amount) * np.asarray(color) + amount * grey)
+
+
+def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str) -> np.ndarray:
+    """uint8 RGB [H, W, 3]: `grid` [h, w] in viridis on [lo, hi], masked cells grey, with a
+    labelled colour bar and `title` (drawn by matplotlib, off screen)."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    h, w = mask.shape
+    fig = Figure(figsize=(3.6 * max(w / h, 0.6) + 0.9, 3.6), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.04, 0.04, 0.72, 0.84))
+    cmap = matplotlib.colormaps["viridis"].with_extremes(bad=(0.55, 0.55, 0.58))
+    im = ax.imshow(np.ma.masked_where(~mask, grid), cmap=cmap, vmin=lo,
+                   vmax=hi if hi > lo else lo + 1e-6, interpolation="nearest")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, cax=fig.add_axes((0.8, 0.08, 0.04, 0.76)))
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
 
 def repair_rrd(path: Path) -> bool:

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
@@ -149,7 +150,16 @@ class Reacher2Env(ReacherEnv):
         self.horizon = int(horizon)
         self.success_radius = float(success_radius)
         self.theta1_range = tuple(theta1_range)
-        self.model.geom_rgba[self.model.geom("target").id] = RGBA[self.task]
+        target = self.model.geom("target").id
+        self.model.geom_rgba[target] = RGBA[self.task]
+        if kwargs.get("render_mode") is not None:
+            # Drawn only (the target has no contacts): a translucent disc of the success radius
+            # above the arm, so that it stays visible and the fingertip shows through it.
+            self.model.geom_type[target] = mujoco.mjtGeom.mjGEOM_CYLINDER
+            self.model.geom_size[target] = (success_radius, 0.001, 0.0)
+            self.model.geom_pos[target, 2] = 0.03
+            self.model.geom_rbound[target] = 2 * success_radius
+            self.model.geom_rgba[target, 3] = 0.6
         self.info_in_step = True
         """False when a Reacher2VectorEnv builds the info of all its slots at once."""
         self._tip_body = self.model.body("fingertip").id
