@@ -259,7 +259,10 @@ def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None
         console.print(f"demonstrations: {summary['demos']}", soft_wrap=True)
         if Path(summary["demos"]).is_relative_to(cache_dir()):
             console.print(CACHE_NOTE, soft_wrap=True)
-    console.print(f"open the recording with: [bold]rerun {path / 'recording.rrd'}[/]", soft_wrap=True)
+    from mtirl.review import has_display
+
+    web = "" if has_display() else " --web"
+    console.print(f"open the recording with: [bold]mtirl view {path}{web}[/]", soft_wrap=True)
 
 
 @app.command()

@@ -16,7 +16,8 @@ The blueprint groups views by quantity, not by prefix: on the ``overview`` tab t
 success of every task on a fixed 0-1 axis (the paper's figure), the returns, one view per suite
 metric, the rollouts and the latest rendered episodes; on ``training`` one view per algorithm
 quantity (each on its own scale); ``V(s, c)`` and ``episodes`` (every rendered episode, to play
-on the ``frame`` timeline). It is sent again whenever a new quantity or episode appears.
+on the ``frame`` timeline). It is written once, at the head of the file, after the first
+iteration (see :class:`Recorder`).
 """
 
 from __future__ import annotations
@@ -184,14 +185,23 @@ def read_layout(path: Path) -> list[dict[str, Any]]:
 
 
 class Recorder:
-    """One RecordingStream per run, saved to ``recording.rrd`` (never the global recording)."""
+    """One RecordingStream per run, saved to ``recording.rrd`` (never the global recording).
+
+    The viewer applies the first default blueprint it reads, so the layout must be whole when
+    the file starts: everything logged before :meth:`start` is buffered in memory, and
+    :meth:`start` (called once the first iteration is recorded, when every metric key is known;
+    at the latest by :meth:`close`) writes the blueprint, then the buffer, then streams the rest.
+    Rendered episodes get their views from `rendered_iterations`, the iterations the run will
+    render.
+    """
 
     def __init__(self, path: Path, spec: SuiteSpec, scene: Scene | None, has_values: bool,
-                 *, run_name: str, recording_id: str | None = None, has_frames: bool = False) -> None:
+                 *, run_name: str, recording_id: str | None = None, has_frames: bool = False,
+                 rendered_iterations: Sequence[int] = ()) -> None:
         self.path = path
         self.spec = spec
         self.scene = scene
-        self.has_values = has_values  # (rendered episodes get their views as they arrive)
+        self.has_values = has_values
         # Rows are batched into chunks for up to 2 s: each chunk carries about a kilobyte of
         # schema, so per-row chunks would make a 150-iteration recording several MB.
         batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=2),
@@ -200,25 +210,22 @@ class Recorder:
                                       recording_id=recording_id or str(uuid.uuid4()),
                                       batcher_config=batcher)
         self._keys: list[str] = []
-        self._episodes: list[tuple[str, int]] = []
+        self._episodes = [(t.name, int(it)) for t in spec.tasks for it in rendered_iterations] \
+            if has_frames else []
         self._iteration = 0
-        self._dirty = False
-        self.rec.save(str(path), default_blueprint=self._blueprint())
+        self._started = False
         self.rec.send_recording_name(run_name)
         self.rec.log("run", rr.TextDocument(run_name), static=True)
         if scene is not None:
             self._log_scene(scene)
 
-    def _blueprint(self) -> rrb.Blueprint:
-        return blueprint(self.spec, has_scene=self.scene is not None, has_values=self.has_values,
-                         metric_keys=self._keys, episodes=self._episodes)
-
-    def _relayout(self) -> None:
-        """Send the layout again, once new quantities or episodes have appeared (at most once
-        per iteration: each send is a new small blueprint store in the file)."""
-        if self._dirty:
-            self.rec.send_blueprint(self._blueprint(), make_active=False, make_default=True)
-            self._dirty = False
+    def start(self) -> None:
+        """Write the blueprint and everything logged so far to the file; stream from now on."""
+        if not self._started:
+            self._started = True
+            self.rec.save(str(self.path), default_blueprint=blueprint(
+                self.spec, has_scene=self.scene is not None, has_values=self.has_values,
+                metric_keys=self._keys, episodes=self._episodes))
 
     def _log_scene(self, scene: Scene) -> None:
         x0, y0, x1, y1 = scene.bounds
@@ -244,8 +251,6 @@ class Recorder:
         self.rec.log("config", rr.TextDocument(json.dumps(dict(config), indent=2)), static=True)
 
     def set_iteration(self, iteration: int) -> None:
-        if int(iteration) != self._iteration:
-            self._relayout()
         self._iteration = int(iteration)
         self.rec.set_time("iteration", sequence=iteration)
 
@@ -264,16 +269,13 @@ class Recorder:
         self.rec.log(metric_entity(key), style, static=True)
 
     def scalars(self, metrics: Mapping[str, float]) -> None:
-        new = False
         for key, value in metrics.items():
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 continue
             if key not in self._keys:
                 self._style(key)
                 self._keys.append(key)
-                new = True
             self.rec.log(metric_entity(key), rr.Scalars(float(value)))
-        self._dirty |= new
 
     def rollouts(self, task_ids: np.ndarray, positions: np.ndarray, lengths: np.ndarray,
                  success: np.ndarray) -> None:
@@ -302,9 +304,8 @@ class Recorder:
             self.rec.set_time("frame", sequence=i)
             self.rec.log(entity, rr.Image(frame).compress(jpeg_quality=jpeg_quality))
         self.rec.disable_timeline("frame")
-        if (name, self._iteration) not in self._episodes:
+        if not self._started and (name, self._iteration) not in self._episodes:
             self._episodes.append((name, self._iteration))
-            self._dirty = True
 
     def value_maps(self, values: Mapping[str, np.ndarray], mask: np.ndarray) -> None:
         """One image per task: V(s, c) on one colour scale shared by the tasks at this
@@ -320,7 +321,7 @@ class Recorder:
         self.rec.log("log", rr.TextLog(message))
 
     def close(self) -> None:
-        self._relayout()
+        self.start()
         self.rec.flush()
         self.rec.disconnect()
 

@@ -161,9 +161,12 @@ class RerunSink(Sink):
 
         super().__init__(setup)
         name = "recording.rrd" if setup.segment == 1 else f"recording.{setup.segment}.rrd"
+        run = setup.config.get("run", {}) if isinstance(setup.config, Mapping) else {}
+        every, total = int(run.get("render_every", 0) or 0), int(run.get("iterations", 0) or 0)
+        rendered = sorted({*range(0, total, every), total - 1}) if every and total else []
         self.recorder = Recorder(setup.run_dir / name, setup.spec, setup.scene, setup.has_values,
                                  run_name=setup.run_name, recording_id=setup.recording_id,
-                                 has_frames=setup.has_frames)
+                                 has_frames=setup.has_frames, rendered_iterations=rendered)
         if setup.segment == 1:
             self.recorder.config(setup.config)
 
@@ -176,6 +179,7 @@ class RerunSink(Sink):
         if isinstance(wall, float) and math.isfinite(wall):
             self.recorder.set_iteration(step)
             self.recorder.scalars({"time/wall": wall})
+        self.recorder.start()  # the first iteration is recorded: every key is known
 
     def rollouts(self, step, task, positions, lengths, success):
         self.recorder.set_iteration(step)

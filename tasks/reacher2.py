@@ -32,7 +32,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
@@ -155,6 +154,8 @@ class Reacher2Env(ReacherEnv):
         if kwargs.get("render_mode") is not None:
             # Drawn only (the target has no contacts): a translucent disc of the success radius
             # above the arm, so that it stays visible and the fingertip shows through it.
+            import mujoco  # (imported by now, with whichever OpenGL _import_reacher settled on)
+
             self.model.geom_type[target] = mujoco.mjtGeom.mjGEOM_CYLINDER
             self.model.geom_size[target] = (success_radius, 0.001, 0.0)
             self.model.geom_pos[target, 2] = 0.03

@@ -41,5 +41,5 @@ def test_short_run_records_scene_values_and_frames(tmp_path, monkeypatch, suite,
     ent = entities(folder / "recording.rrd")
     for task in tasks:
         assert f"/rollouts/{task}/paths" in ent and f"/value/{task}" in ent
-        assert f"/render/{task}" in ent
+        assert f"/render/{task}/iteration_0" in ent and f"/render/{task}/iteration_1" in ent
     assert f"/rollouts/{tasks[0]}/scene/obstacles" in ent

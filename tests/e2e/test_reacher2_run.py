@@ -64,11 +64,12 @@ def test_recording_holds_rendered_episodes_when_opengl_works(tmp_path, monkeypat
     monkeypatch.setenv("MTIRL_CACHE", str(tmp_path / "cache"))
     execute(resolve("sgail", "reacher2", 0, SHORT), tmp_path)
     ent = entities(tmp_path / "reacher2" / "sgail" / "seed0" / "recording.rrd")
+    last = int(SHORT["run.iterations"]) - 1
     for task in ("red", "blue"):
-        images = ent[f"/render/{task}"]
-        n = sum(b.num_rows for b in images)
-        assert n == 2 * 13  # iteration 0 and the last, horizon + 1 frames each
-        assert any("EncodedImage" in name for name in images[0].schema.names)
+        for it in (0, last):  # iteration 0 and the last, each its own entity
+            images = ent[f"/render/{task}/iteration_{it}"]
+            assert sum(b.num_rows for b in images) == 13  # horizon + 1 frames
+            assert any("EncodedImage" in name for name in images[0].schema.names)
 
 
 def test_run_without_opengl_still_completes(tmp_path, monkeypatch):

@@ -46,7 +46,7 @@ def test_short_run_records_scene_distances_and_frames(tmp_path, monkeypatch):
     renders = probe.render() is not None
     probe.close()
     if renders:
-        assert "/render/left" in ent and "/render/right" in ent
+        assert "/render/left/iteration_0" in ent and "/render/right/iteration_1" in ent
 
 
 def test_gymnasium_ids_per_task():
