@@ -1,7 +1,7 @@
 """Tables and curves of a results folder's runs (Meta-World, PointMaze), from the run folders
 its ``run.sh`` writes.
 
-    python results/suite_tables.py RUNS OUT [--title TITLE]
+    python results/suite_tables.py RUNS [RUNS ...] --out OUT [--title TITLE]
 
 Writes ``table.md`` (per suite, algorithm and seed: final greedy successes per task out of 40,
 the best evaluation, the first evaluation at the bar and the first of 3 in a row there, wall
@@ -78,7 +78,7 @@ def table(suite: str, by_algo: dict[str, list[Path]]) -> list[str]:
     tasks = tasks_of(first)
     trials = json.loads((next(iter(by_algo.values()))[0] / "summary.json").read_text())["eval_trials"]
     if len(tasks) > 2:
-        return lines + mt10_table(by_algo, tasks, trials)
+        return lines + many_tasks_table(by_algo, tasks, trials)
     lines += ["| algorithm | seed | final " + " / ".join(tasks) + " | best evaluation (iteration) "
               "| first at the bar | held 3 evaluations from | iterations | env steps | wall (s) |",
               "|---|---:|---|---|---|---|---:|---:|---:|"]
@@ -101,9 +101,10 @@ def table(suite: str, by_algo: dict[str, list[Path]]) -> list[str]:
     return lines
 
 
-def mt10_table(by_algo: dict[str, list[Path]], tasks: list[str], trials: int) -> list[str]:
+def many_tasks_table(by_algo: dict[str, list[Path]], tasks: list[str], trials: int) -> list[str]:
     lines = ["| algorithm | seed | task | final greedy | final sampled | best greedy (iteration) "
-             "| final distance to goal (m) |", "|---|---:|---|---:|---:|---|---:|"]
+             "| final distance to goal (suite units: m on Meta-World, cells on PointMaze) |",
+             "|---|---:|---|---:|---:|---|---:|"]
     for algo, folders in by_algo.items():
         for run in folders:
             s = json.loads((run / "summary.json").read_text())
@@ -147,16 +148,22 @@ def curves(suite: str, by_algo: dict[str, list[Path]], out: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("runs", type=Path, help="the folder run.sh trained into")
-    ap.add_argument("out", type=Path, help="where table.md and curves-<suite>.png go")
+    ap.add_argument("runs", type=Path, nargs="+", help="the folders run.sh trained into")
+    ap.add_argument("--out", type=Path, required=True, help="where table.md and "
+                    "curves-<suite>.png go")
     ap.add_argument("--title", default="Results")
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    found = runs(args.runs)
+    found: dict[str, dict[str, list[Path]]] = {}
+    for folder in args.runs:
+        for suite, by_algo in runs(folder).items():
+            for algo, paths in by_algo.items():
+                found.setdefault(suite, {}).setdefault(algo, []).extend(paths)
     if not found:
-        raise SystemExit(f"no complete runs under {args.runs}")
+        raise SystemExit(f"no complete runs under {' '.join(map(str, args.runs))}")
     lines = [f"# {args.title}", "",
-             f"From `python results/suite_tables.py {args.runs} {args.out} --title \"{args.title}\"`; "
+             f"From `python results/suite_tables.py {' '.join(map(str, args.runs))} --out {args.out} "
+             f"--title \"{args.title}\"`; "
              "greedy evaluation on 40 random starts per task; the bar is 38/40 on every task.", ""]
     for suite in sorted(found, key=lambda s: SUITE_ORDER.index(s) if s in SUITE_ORDER else 99):
         lines += table(suite, found[suite])

@@ -20,4 +20,4 @@ for algo in airl infogail; do
 done
 mtirl report "$out"   # rliable table over seeds: $out/table.md, table.csv, curves.png
 cp "$out/table.md" results/metaworld/report.md
-python results/suite_tables.py "$out" results/metaworld --title "Meta-World results"
+python results/suite_tables.py "$out" --out results/metaworld --title "Meta-World results"

@@ -2,7 +2,8 @@
 # The PointMaze results, one training at a time (never two side by side on the two cores).
 # Usage (from the repository root): bash results/pointmaze/run.sh [OUT] [MAZE4_ITERATIONS]
 # Every run uses the suite's and the algorithm's defaults (64 episodes per task per iteration,
-# 150 iterations on maze2); maze4 runs MAZE4_ITERATIONS (default 60) iterations of its defaults.
+# 150 iterations on maze2); maze4 runs MAZE4_ITERATIONS (default 60) iterations of its defaults,
+# then the full 150.
 # --resume keeps finished runs and continues interrupted ones.
 set -euo pipefail
 out=${1:-runs/pointmaze}
@@ -15,4 +16,6 @@ done
 for seed in ${MAZE4_SEEDS:-0}; do
   mtirl run --algo sgail --suite maze4 --seed "$seed" --iterations "$maze4_iterations" --out "$out" --resume
 done
-python results/suite_tables.py "$out" results/pointmaze --title "PointMaze results"
+# and once at its defaults (150 iterations), in a folder of its own
+mtirl run --algo sgail --suite maze4 --seed 0 --out "$out-maze4-150" --resume
+python results/suite_tables.py "$out" "$out-maze4-150" --out results/pointmaze --title "PointMaze results"
