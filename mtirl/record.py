@@ -83,11 +83,13 @@ def _is_reward_measure(quantity: str) -> bool:
 
 def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
               metric_keys: Sequence[str] = (),
-              episodes: Sequence[tuple[str, int]] = ()) -> rrb.Blueprint:
-    """The run's layout from what it has logged so far (see the module docstring).
+              episodes: Sequence[tuple[str, int]] = (),
+              scene_bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+    """The run's layout (see the module docstring).
 
     `metric_keys` are metric keys (``eval/red/success``, ``disc/loss``); `episodes` the
-    (task, iteration) of each rendered episode.
+    (task, iteration) of each rendered episode; `scene_bounds` the scene's (x_min, y_min, x_max,
+    y_max), which the rollout views are zoomed to (a small margin around it).
     """
     names = [t.name for t in spec.tasks]
     evals: dict[str, list[str]] = {}  # quantity -> its per-task entities
@@ -114,8 +116,14 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     overview: list[Any] = [top]
     shares = [2.0]
     if has_scene:
+        bounds = None
+        if scene_bounds is not None:
+            x0, y0, x1, y1 = scene_bounds
+            m = 0.03 * max(x1 - x0, y1 - y0)
+            bounds = rrb.VisualBounds2D(x_range=(x0 - m, x1 + m), y_range=(-y1 - m, -y0 + m))
         overview.append(rrb.Horizontal(*[
-            rrb.Spatial2DView(origin=f"/rollouts/{n}", name=f"rollouts: {n}") for n in names]))
+            rrb.Spatial2DView(origin=f"/rollouts/{n}", name=f"rollouts: {n}", visual_bounds=bounds)
+            for n in names]))
         shares.append(3.0)
     shown = []  # the first and the latest rendered episode of each task
     for n in names:
@@ -225,7 +233,8 @@ class Recorder:
             self._started = True
             self.rec.save(str(self.path), default_blueprint=blueprint(
                 self.spec, has_scene=self.scene is not None, has_values=self.has_values,
-                metric_keys=self._keys, episodes=self._episodes))
+                metric_keys=self._keys, episodes=self._episodes,
+                scene_bounds=self.scene.bounds if self.scene is not None else None))
 
     def _log_scene(self, scene: Scene) -> None:
         x0, y0, x1, y1 = scene.bounds

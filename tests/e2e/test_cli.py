@@ -51,8 +51,9 @@ def test_run_writes_the_run_folder_and_refuses_to_overwrite(tmp_path):
     result = runner.invoke(app, args, terminal_width=200)
     assert result.exit_code == 0, result.output
     folder = tmp_path / "grid2" / "sgail" / "seed3"
-    assert "final evaluation" in result.output and "rerun " in result.output
-    assert "recording.rrd" in result.output
+    assert "final evaluation" in result.output
+    assert f"mtirl view {folder}" in result.output.replace("\n", "")  # how to open the recording
+    assert (folder / "recording.rrd").is_file()
     config = json.loads((folder / "config.json").read_text())
     assert config["run"]["iterations"] == 3 and config["run"]["envs_per_task"] == 4
     rows = read_metrics(folder / "metrics.jsonl")
