@@ -46,6 +46,7 @@ def wait_for(port: int, timeout: float = 30.0) -> None:
 def shoot(name: str, files: list[Path], out: Path, wait: float, size: tuple[int, int],
           click: tuple[int, int] | None) -> Path:
     from selenium import webdriver
+    from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
@@ -72,7 +73,14 @@ def shoot(name: str, files: list[Path], out: Path, wait: float, size: tuple[int,
                     canvas, click[0] - width // 2, click[1] - height // 2).click().perform()
                 time.sleep(10)
             path = out / f"{name}.png"
-            driver.save_screenshot(str(path))
+            for attempt in range(5):  # a busy software renderer can miss chromedriver's 10 s
+                try:
+                    driver.save_screenshot(str(path))
+                    return path
+                except TimeoutException:
+                    if attempt == 4:
+                        raise
+                    time.sleep(5)
             return path
         finally:
             driver.quit()
