@@ -494,6 +494,17 @@ class Suite(abc.ABC):
         return {}
 
 
+def goal_distances(positions: np.ndarray, goals: np.ndarray,
+                   length: np.ndarray) -> dict[str, np.ndarray]:
+    """``final_distance`` and ``min_distance`` [N] of drawn positions [T+1, N, d] to each
+    episode's goal `goals` [N, d], over the steps 0..length of each episode (for
+    :meth:`Suite.episode_metrics`)."""
+    dist = np.linalg.norm(positions - goals[None], axis=-1)  # [T+1, N]
+    inside = np.arange(len(positions))[:, None] <= length[None]
+    final = dist[np.minimum(length, len(positions) - 1), np.arange(len(goals))]
+    return {"final_distance": final, "min_distance": np.where(inside, dist, np.inf).min(0)}
+
+
 @dataclass(frozen=True)
 class AlgorithmContext:
     """What the runner tells an algorithm when it builds it."""

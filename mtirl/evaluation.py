@@ -67,7 +67,13 @@ class EvalSetup:
 
     def due(self, every: int, iteration: int) -> bool:
         """Whether a `every`-iterations schedule fires now (it always fires at the last one)."""
-        return iteration % every == 0 or iteration == self.run.iterations - 1
+        return due(every, iteration, self.run.iterations)
+
+
+def due(every: int, iteration: int, iterations: int) -> bool:
+    """Whether an `every`-iterations schedule of a run of `iterations` fires at `iteration`: at
+    every multiple of `every`, and always at the last iteration."""
+    return iteration % every == 0 or iteration == iterations - 1
 
 
 @dataclass

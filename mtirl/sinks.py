@@ -161,9 +161,11 @@ class RerunSink(Sink):
 
         super().__init__(setup)
         name = "recording.rrd" if setup.segment == 1 else f"recording.{setup.segment}.rrd"
+        from mtirl.evaluation import due
+
         run = setup.config.get("run", {}) if isinstance(setup.config, Mapping) else {}
         every, total = int(run.get("render_every", 0) or 0), int(run.get("iterations", 0) or 0)
-        rendered = sorted({*range(0, total, every), total - 1}) if every and total else []
+        rendered = [it for it in range(total) if due(every, it, total)] if every else []
         self.recorder = Recorder(setup.run_dir / name, setup.spec, setup.scene, setup.has_values,
                                  run_name=setup.run_name, recording_id=setup.recording_id,
                                  has_frames=setup.has_frames, rendered_iterations=rendered)

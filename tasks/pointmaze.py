@@ -63,7 +63,16 @@ import numpy as np
 import torch
 from mtirl_tasks._rendering import EpisodeRenderer
 
-from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, ValueMapSpec, register_task_envs
+from mtirl.api import (
+    Policy,
+    Scene,
+    Suite,
+    SuiteSpec,
+    TaskSpec,
+    ValueMapSpec,
+    goal_distances,
+    register_task_envs,
+)
 from mtirl.config import param
 from mtirl.vector import WorkerVectorEnv
 
@@ -374,10 +383,7 @@ class PointMazeSuite(Suite):
         """Final and minimum distance of the ball to the goal."""
         if positions is None:
             return {}
-        dist = np.linalg.norm(positions - self.goals()[task][None], axis=-1)  # [T+1, N]
-        inside = np.arange(len(positions))[:, None] <= length[None]
-        final = dist[np.minimum(length, len(positions) - 1), np.arange(len(task))]
-        return {"final_distance": final, "min_distance": np.where(inside, dist, np.inf).min(0)}
+        return goal_distances(positions, self.goals()[task], length)
 
     def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
         """uint8 frames [F, H, W, 3] of one greedy episode, top-down (the start, every

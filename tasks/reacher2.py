@@ -37,7 +37,7 @@ import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
 from mtirl_tasks._rendering import EpisodeRenderer
 
-from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, register_task_envs
+from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
 from mtirl.config import param
 
 
@@ -334,12 +334,7 @@ class Reacher2(Suite):
     def episode_metrics(self, positions: np.ndarray | None, length: np.ndarray,
                         task: np.ndarray) -> dict[str, np.ndarray]:
         """Final and minimum fingertip-target distance of each episode."""
-        dist = np.linalg.norm(positions - TARGETS[task][None], axis=-1)  # [T+1, N]
-        steps = np.arange(len(positions))[:, None]
-        inside = steps <= length[None]
-        final = dist[np.minimum(length, len(positions) - 1), np.arange(len(task))]
-        return {"final_distance": final,
-                "min_distance": np.where(inside, dist, np.inf).min(0)}
+        return goal_distances(positions, TARGETS[task], length)
 
     def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
         """uint8 frames [T+1, H, W, 3] of one greedy episode, or None when no OpenGL is available."""

@@ -52,7 +52,7 @@ import numpy as np
 import torch
 from mtirl_tasks._rendering import EpisodeRenderer
 
-from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, register_task_envs
+from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
 from mtirl.config import param
 from mtirl.errors import MtirlError
 from mtirl.vector import WorkerVectorEnv
@@ -413,10 +413,7 @@ class SawyerSuite(Suite):
         (tool centre or object) to its goal."""
         if positions is None:
             return {}
-        dist = np.linalg.norm(positions - self.goals()[task][None], axis=-1)  # [T+1, N]
-        inside = np.arange(len(positions))[:, None] <= length[None]
-        final = dist[np.minimum(length, len(positions) - 1), np.arange(len(task))]
-        return {"final_distance": final, "min_distance": np.where(inside, dist, np.inf).min(0)}
+        return goal_distances(positions, self.goals()[task], length)
 
     def render(self, policy: Policy, context: torch.Tensor, task: int, seed: int) -> np.ndarray | None:
         """uint8 frames [F, H, W, 3] of one greedy episode to its end (the start, every
