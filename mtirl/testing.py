@@ -103,6 +103,19 @@ def _resolve(kind: str, obj: Any) -> Any:
     return registry.load(kind, obj) if isinstance(obj, str) else obj
 
 
+def expert_rollouts(suite: Suite, envs_per_task: int, seed: int) -> Any:
+    """:class:`mtirl.api.Trajectories` of the suite's expert, greedy, `envs_per_task` episodes
+    per task from `make_env(envs_per_task, seed)` (absorbing terminal mode); the env is closed."""
+    env = suite.make_env(envs_per_task, seed)
+    try:
+        task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+        ctx = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
+        return collect(env, suite.expert(), ctx, horizon=suite.spec.horizon, terminal="absorbing",
+                       deterministic=True, generator=None, seed=seed)
+    finally:
+        env.close()
+
+
 def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int = 0,
                 min_expert_success: float = 0.9, raise_on_failure: bool = True) -> list[Check]:
     """Spec, spaces, shapes and dtypes, seeding, vector-env behaviour and expert success."""

@@ -22,22 +22,11 @@ from mtirl_tasks.pointmaze import (
 from mtirl.config import build_config
 from mtirl.demos import demo_key
 from mtirl.errors import ConfigError
-from mtirl.rollout import collect
-from mtirl.testing import check_suite
+from mtirl.testing import check_suite, expert_rollouts
 
 
 def one_hot(task, n):
     return torch.nn.functional.one_hot(torch.as_tensor(task), n).to(torch.float32)
-
-
-def expert_batch(suite, per_task, seed):
-    env = suite.make_env(per_task, seed)
-    try:
-        return collect(env, suite.expert(), one_hot(env.task_ids, suite.spec.n_tasks),
-                       horizon=suite.spec.horizon, terminal="absorbing", deterministic=True,
-                       generator=None, seed=seed)
-    finally:
-        env.close()
 
 
 def maze_files():
@@ -142,9 +131,9 @@ def test_next_targets_follow_the_shortest_path():
 
 
 def test_experts_solve_every_task_from_random_starts():
-    two = expert_batch(Maze2(), 10, seed=1)
+    two = expert_rollouts(Maze2(), 10, seed=1)
     assert two.success.all() and (two.length < 150).all()
-    four = expert_batch(Maze4(), 10, seed=1)
+    four = expert_rollouts(Maze4(), 10, seed=1)
     assert four.success.all() and (four.length < 300).all()
     # the far corner is the longest way (about 120 steps against about 85 for the nearest)
     mean = [four.length[four.task == t].float().mean().item() for t in range(4)]

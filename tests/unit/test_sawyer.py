@@ -17,23 +17,12 @@ from mtirl_tasks.sawyer import (
 
 from mtirl.demos import demo_key
 from mtirl.errors import MtirlError
-from mtirl.rollout import collect
-from mtirl.testing import check_suite
+from mtirl.testing import check_suite, expert_rollouts
 from mtirl.vector import WorkerError, WorkerVectorEnv
 
 
 def one_hot(task, n):
     return torch.nn.functional.one_hot(torch.as_tensor(task), n).to(torch.float32)
-
-
-def expert_batch(suite, per_task, seed):
-    env = suite.make_env(per_task, seed)
-    try:
-        return collect(env, suite.expert(), one_hot(env.task_ids, suite.spec.n_tasks),
-                       horizon=suite.spec.horizon, terminal="absorbing", deterministic=True,
-                       generator=None, seed=seed)
-    finally:
-        env.close()
 
 
 def test_goal_absent_from_observation_and_fixed_per_task():
@@ -149,10 +138,10 @@ class _MakeBox:
 
 
 def test_experts_solve_reach_and_push():
-    reach = expert_batch(MWReach2(SawyerConfig(horizon=100)), 5, seed=1)
+    reach = expert_rollouts(MWReach2(SawyerConfig(horizon=100)), 5, seed=1)
     assert reach.success.all()
     assert (reach.length < 100).all()  # terminated on success, absorbing after
-    push = expert_batch(MWPush2(SawyerConfig(horizon=120)), 5, seed=1)
+    push = expert_rollouts(MWPush2(SawyerConfig(horizon=120)), 5, seed=1)
     assert push.success.float().mean() >= 0.9
 
 
@@ -163,7 +152,7 @@ def test_mt10_builds_ten_tasks_and_its_experts_succeed():
     assert names[:3] == ["reach", "push", "pick_place"] and names[-1] == "window_close"
     goals = suite.goals()
     assert goals.shape == (10, 3) and np.isfinite(goals).all()
-    batch = expert_batch(suite, 1, seed=2)
+    batch = expert_rollouts(suite, 1, seed=2)
     assert int(batch.success.sum()) >= 9, batch.success.tolist()
 
 
