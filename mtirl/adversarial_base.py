@@ -49,6 +49,7 @@ from mtirl.api import (
 from mtirl.config import param
 from mtirl.generator import GeneratorConfig, PolicyGradientLearner
 from mtirl.nets import encode_actions, mlp, state_features
+from mtirl.optim import Adam
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ class AdversarialImitation(Algorithm):
             self.learner = PolicyGradientLearner(self.spec, config.generator, context_dim, setup.seed)
             self.build_discriminator()
             self.build_extra()
-        self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=config.disc_lr)
+        self.disc_opt = Adam(self.disc.parameters(), lr=config.disc_lr)
         self.rng = torch.Generator().manual_seed(setup.seed + 104729)
         self.iteration = 0
 

@@ -15,6 +15,7 @@ import torch
 from mtirl.api import Algorithm, AlgorithmContext, Policy, Trajectories
 from mtirl.config import param
 from mtirl.generator import make_policy
+from mtirl.optim import Adam
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class BC(Algorithm):
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(setup.seed)
             self.pi = make_policy(self.spec, self.spec.n_tasks, self.config.hidden)
-        self.opt = torch.optim.Adam(self.pi.parameters(), lr=self.config.lr)
+        self.opt = Adam(self.pi.parameters(), lr=self.config.lr)
 
     def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:
         steps = expert.flat(expert.acted, context=self.context(expert.task))

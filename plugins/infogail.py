@@ -27,6 +27,7 @@ from mtirl.adversarial_math import categorical_posterior_log_prob, gail_reward
 from mtirl.api import AlgorithmContext, Trajectories
 from mtirl.config import param
 from mtirl.nets import encode_actions, mlp, state_features
+from mtirl.optim import Adam
 
 
 @dataclass(frozen=True)
@@ -54,7 +55,7 @@ class InfoGAIL(AdversarialImitation):
         config = config or InfoGAILConfig()
         self.n_codes = config.codes or setup.spec.n_tasks
         super().__init__(setup, config, context_dim=self.n_codes)
-        self.q_opt = torch.optim.Adam(self.q.parameters(), lr=config.disc_lr)
+        self.q_opt = Adam(self.q.parameters(), lr=config.disc_lr)
         self.code_rng = torch.Generator().manual_seed(setup.seed + 15485863)
 
     def build_extra(self) -> None:

@@ -69,6 +69,7 @@ import torch
 from mtirl.api import Algorithm, AlgorithmContext, Policy, TabularMDP, Trajectories
 from mtirl.config import param
 from mtirl.errors import BatchShapeError, ConfigError
+from mtirl.optim import Adam
 from mtirl.tabular_solvers import soft_value_iteration, state_visitation
 
 
@@ -142,7 +143,7 @@ class MCEIRL(Algorithm):
         self.lookup = _StateLookup(self.table)
         self.theta = torch.nn.Parameter(torch.zeros(self.table.n_tasks, self.table.n_states,
                                                     dtype=torch.float64))
-        opt = torch.optim.Adam if self.config.optimizer == "adam" else torch.optim.SGD
+        opt = Adam if self.config.optimizer == "adam" else torch.optim.SGD
         self.opt = opt([self.theta], lr=self.config.lr)
         self._plan()
 

@@ -16,6 +16,7 @@ from mtirl.generator.policies import make_policy
 from mtirl.generator.ppo import ppo_update
 from mtirl.generator.trpo import trpo_step
 from mtirl.nets import mlp, state_features
+from mtirl.optim import Adam
 
 
 @dataclass(frozen=True)
@@ -70,8 +71,8 @@ class PolicyGradientLearner:
         self.config = config
         self.policy = make_policy(spec, context_dim, config.hidden)
         self.value = ValueFunction(spec.obs_dim, context_dim, config.value_hidden)
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=config.value_lr)
-        self.policy_opt = (torch.optim.Adam(self.policy.parameters(), lr=config.ppo_lr)
+        self.value_opt = Adam(self.value.parameters(), lr=config.value_lr)
+        self.policy_opt = (Adam(self.policy.parameters(), lr=config.ppo_lr)
                            if config.learner == "ppo" else None)
         self.rng = torch.Generator().manual_seed(seed + 7919)
 
@@ -118,7 +119,7 @@ class PolicyGradientLearner:
         if steps == 0:
             return {}
         demo = expert.flat(expert.acted)
-        opt = torch.optim.Adam(self.policy.parameters(), lr=self.config.bc_init_lr)
+        opt = Adam(self.policy.parameters(), lr=self.config.bc_init_lr)
         for _ in range(steps):
             loss = -self.policy.log_prob(demo.obs, demo.context, demo.actions).mean()
             opt.zero_grad()

@@ -9,9 +9,10 @@ from __future__ import annotations
 import torch
 
 from mtirl.generator.policies import ConditionedPolicy
+from mtirl.optim import Adam
 
 
-def ppo_update(policy: ConditionedPolicy, optimizer: torch.optim.Optimizer, obs: torch.Tensor,
+def ppo_update(policy: ConditionedPolicy, optimizer: Adam, obs: torch.Tensor,
                context: torch.Tensor, actions: torch.Tensor, advantages: torch.Tensor, *,
                clip: float, epochs: int, minibatch: int, entropy_coef: float,
                generator: torch.Generator, max_grad_norm: float = 0.5) -> dict[str, float]:
