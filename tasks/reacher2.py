@@ -34,7 +34,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv, VectorWrapper
+from gymnasium.vector.utils import batch_space
 from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
@@ -200,8 +201,10 @@ class Reacher2Env(ReacherEnv):
         self._t += 1
         xpos = self.data.xpos
         tip, target = xpos[self._tip_body], xpos[self._target_body]
-        reward_dist = -math.sqrt(float((tip[0] - target[0]) ** 2 + (tip[1] - target[1]) ** 2
-                                       + (tip[2] - target[2]) ** 2))
+        dx, dy, dz = (float(tip[0] - target[0]), float(tip[1] - target[1]),
+                      float(tip[2] - target[2]))
+        # products, exactly rounded (libm's pow behind x ** 2 can be off by one bit)
+        reward_dist = -math.sqrt(dx * dx + dy * dy + dz * dz)
         reward_ctrl = -(a0 * a0 + a1 * a1)
         reward = reward_dist * self._reward_dist_weight + reward_ctrl * self._reward_control_weight
         last = self._t >= self.horizon
@@ -219,12 +222,94 @@ class Reacher2Env(ReacherEnv):
 GYMNASIUM_IDS = register_task_envs("Reacher2", TASKS, Reacher2Env)
 
 
-class Reacher2VectorEnv(VectorWrapper):
-    """All tasks' Reacher environments stepped by gymnasium's ``SyncVectorEnv``.
+class Reacher2VectorEnv(VectorEnv):
+    """All tasks' Reacher arms in one vector env: a :class:`~mtirl_tasks._mujoco_batch.MjBatch`
+    of Reacher-v5's MuJoCo model stepped on `threads` threads, observations, rewards and infos
+    computed over all slots at once.
+
+    Slot i behaves exactly as ``Reacher2Env(task_ids[i], ...)`` in gymnasium's
+    ``SyncVectorEnv``: ``reset(seed=s)`` seeds slot i's generator with s + i, as SyncVectorEnv
+    does, and draws its start from it the same way; a step clips the actions, sets the controls
+    and calls ``mj_step`` with Reacher's frame skip; the reward is Reacher-v5's
+    ``-|tip - target| - |a|^2`` from the same body positions. tests/unit/test_reacher2_batch.py
+    checks the states, observations and rewards bit for bit against both.
 
     ``autoreset_mode`` is DISABLED (the runner resets every slot itself); every slot truncates
-    together at the horizon. Adds ``task_ids``; ``info`` carries ``success`` and ``position``
-    (fingertip xy) as arrays.
+    together at the horizon. ``info`` carries ``success`` and ``position`` (fingertip xy) as
+    arrays.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
+
+    def __init__(self, task_ids: np.ndarray, *, horizon: int, success_radius: float,
+                 theta1_range: tuple[float, float], velocity_scale: float,
+                 threads: int = 0) -> None:
+        from mtirl_tasks._mujoco_batch import MjBatch
+
+        self.task_ids = np.asarray(task_ids, dtype=np.int64)
+        self.num_envs = n = len(self.task_ids)
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.horizon, self.success_radius = int(horizon), float(success_radius)
+        self.theta1_range, self.velocity_scale = tuple(theta1_range), float(velocity_scale)
+        template = Reacher2Env(0, horizon, success_radius, theta1_range, velocity_scale)
+        self.model, self.frame_skip = template.model, template.frame_skip
+        self._init_qpos = template.init_qpos.copy()
+        self._weights = (template._reward_dist_weight, template._reward_control_weight)
+        tip, target = template._tip_body, template._target_body
+        template.close()
+        self.batch = MjBatch(self.model, n, (tip, target), threads)
+        self._targets = TARGETS[self.task_ids]
+        self._rngs = [np.random.default_rng() for _ in range(n)]
+        self._t = 0
+
+    def _obs(self) -> np.ndarray:
+        q, qdot = self.batch.qpos[:, :2], self.batch.qvel[:, :2]
+        return np.concatenate([np.cos(q), np.sin(q), self.velocity_scale * qdot],
+                              -1).astype(np.float32)
+
+    def _info(self) -> dict[str, Any]:
+        tips = self.batch.xpos[:, 0, :2].copy()
+        last = self._t >= self.horizon
+        distance = np.hypot(*(tips - self._targets).T)
+        return {"position": tips, "success": last & (distance < self.success_radius)}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:  # as SyncVectorEnv: slot i is seeded with seed + i
+            self._rngs = [np.random.default_rng(seed + i) for i in range(self.num_envs)]
+        qpos = np.repeat(self._init_qpos[None], self.num_envs, 0)
+        qpos[:, 0] = [rng.uniform(*self.theta1_range) for rng in self._rngs]
+        qpos[:, 1] = 0.0
+        qpos[:, 2:4] = self._targets  # the target's slide joints equal its world xy
+        self.batch.reset(np.arange(self.num_envs), qpos, np.zeros((self.num_envs, self.model.nv)))
+        self._t = 0
+        return self._obs(), self._info()
+
+    def step(self, actions):
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2), -1.0, 1.0)
+        self.batch.step(a, self.frame_skip)
+        self._t += 1
+        d = self.batch.xpos[:, 0] - self.batch.xpos[:, 1]
+        # Reacher-v5's _get_rew, the terms in Reacher2Env.step's order
+        reward_dist = -np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+        reward_ctrl = -(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1])
+        reward = reward_dist * self._weights[0] + reward_ctrl * self._weights[1]
+        truncated = np.full(self.num_envs, self._t >= self.horizon)
+        return (self._obs(), reward, np.zeros(self.num_envs, dtype=bool), truncated,
+                self._info())
+
+    def close(self, **kwargs: Any) -> None:
+        self.batch.close()
+
+
+class Reacher2SyncVectorEnv(VectorWrapper):
+    """The reference: every task's :class:`Reacher2Env` in gymnasium's ``SyncVectorEnv`` (what
+    :class:`Reacher2VectorEnv` replaced; the tests and benchmarks compare the two).
+
+    ``autoreset_mode`` is DISABLED; adds ``task_ids``; ``info`` carries ``success`` and
+    ``position`` (fingertip xy) as arrays.
     """
 
     def __init__(self, task_ids: np.ndarray, *, horizon: int, success_radius: float,
@@ -290,6 +375,8 @@ class Reacher2Config:
     velocity_scale: float = param(VELOCITY_SCALE, "factor on the joint velocities in the "
                                   "observation (1 = raw rad/s)", gt=0.0)
     render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
+    threads: int = param(0, "threads stepping the MuJoCo slots (0 = the cores this process may "
+                         "use, at most 2); the episodes do not depend on it", ge=0)
 
 
 class Reacher2(Suite):
@@ -319,7 +406,8 @@ class Reacher2(Suite):
         return {"mujoco": mujoco.__version__}
 
     def make_env(self, envs_per_task: int, seed: int) -> Reacher2VectorEnv:
-        env = Reacher2VectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task), **self._kwargs())
+        env = Reacher2VectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task), **self._kwargs(),
+                                threads=self.config.threads)
         env.reset(seed=seed)
         return env
 

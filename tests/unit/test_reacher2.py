@@ -30,32 +30,38 @@ def one_hot(task):
 def test_target_fixed_per_task_and_absent_from_observation():
     suite = Reacher2()
     env = suite.make_env(5, seed=0)
+    target_body = env.model.body("target").id
     try:
         assert list(env.task_ids) == [0] * 5 + [1] * 5
         for seed in (1, 2):
             obs, info = env.reset(seed=seed)
             assert obs.shape == (10, 6) and obs.dtype == np.float32
-            for i, sub in enumerate(env.unwrapped.envs):
-                u = sub.unwrapped
+            for i, data in enumerate(env.batch.datas):
                 task = env.task_ids[i]
-                # the target sits at the task's position, coloured as the task
-                np.testing.assert_allclose(u.data.body("target").xpos[:2], TARGETS[task], atol=1e-9)
-                np.testing.assert_allclose(u.data.qpos[2:4], TARGETS[task])
-                rgba = u.model.geom_rgba[u.model.geom("target").id]
-                assert (rgba[0] > rgba[2]) == (task == 0)
+                # the target sits at the task's position
+                np.testing.assert_allclose(data.xpos[target_body, :2], TARGETS[task], atol=1e-9)
+                np.testing.assert_allclose(data.qpos[2:4], TARGETS[task])
                 # the observation is exactly cos q, sin q, qdot of the arm: no target numbers
-                q, qd = u.data.qpos[:2], u.data.qvel[:2]
+                q, qd = data.qpos[:2], data.qvel[:2]
                 np.testing.assert_allclose(obs[i], np.r_[np.cos(q), np.sin(q), qd], atol=1e-6)
                 assert -3.0 <= q[0] <= 1.3 and q[1] == 0.0 and not qd.any()
+        # each task's own environment colours its target as the task
+        red, blue = Reacher2Env(0), Reacher2Env(1)
+        for task, single in ((0, red), (1, blue)):
+            rgba = single.model.geom_rgba[single.model.geom("target").id]
+            assert (rgba[0] > rgba[2]) == (task == 0)
         # the same arm state with the other task's target gives the same observation
-        red, blue = env.unwrapped.envs[0].unwrapped, env.unwrapped.envs[5].unwrapped
+        red.reset(seed=0)
+        blue.reset(seed=1)
         blue.set_state(np.r_[red.data.qpos[:2], TARGETS[1]], red.data.qvel.copy())
         np.testing.assert_array_equal(red._get_obs(), blue._get_obs())
+        red.close()
+        blue.close()
         # the target stays put while the arm moves
         for _ in range(10):
             _, _, term, trunc, info = env.step(np.ones((10, 2), np.float32))
-        for i, sub in enumerate(env.unwrapped.envs):
-            np.testing.assert_allclose(sub.unwrapped.data.qpos[2:4], TARGETS[env.task_ids[i]])
+        for i, data in enumerate(env.batch.datas):
+            np.testing.assert_allclose(data.qpos[2:4], TARGETS[env.task_ids[i]])
         assert not term.any() and not trunc.any()
         assert info["position"].shape == (10, 2) and info["success"].shape == (10,)
     finally:
