@@ -1,18 +1,24 @@
 """mtirl against HumanCompatibleAI's imitation library: wall time and environment steps to the
 success bar on one grid2 task and one reacher2 task, with the same demonstrations.
 
-    python benchmarks/peer.py [--seeds 0-2] [--peer-seeds 0-2] [--out results/bench]
+    python benchmarks/peer.py [--seeds 0-4] [--peer grid2:airl:0-4 ...] [--out results/bench]
 
 Builds the peer's own virtual environment first (benchmarks/peer_imitation/setup_venv.sh), then,
 one training at a time, never side by side:
 
-- the peer's AIRL (3 seeds) and GAIL (1 seed) through the single-task gymnasium ids
+- the peer's AIRL and GAIL (seeds per suite from ``--peer SUITE:ALGO:SEEDS``; by default 5 seeds
+  of the strongest peer on each suite - AIRL on the grid, GAIL on the reacher - and fewer of the
+  other, whose runs fail or spend the whole budget) through the single-task gymnasium ids
   (``mtirl/Grid2TopRight-v0``, ``mtirl/Reacher2Red-v0``), with imitation's documented example
   hyper-parameters (preset ``docs`` of benchmarks/peer_imitation/worker.py), greedy evaluation on
   40 random starts after every PPO round, stopping once the bar is held for 3 evaluations or the
   budget is spent;
 - mtirl's ``sgail`` and ``airl`` with defaults on the whole suite (both tasks at once), from
   which the same task's time to the bar and both tasks' time to the bar are read.
+
+Ratios: S-GAIL's median time to hold the bar on both tasks over the peer's AIRL's and over the
+best peer's (the peer algorithm with the lowest median among those that held the bar in every
+run) median on one task, and the slowest S-GAIL seed over the same peer medians.
 
 Bars: 39/40 on the grid, 38/40 on the reacher. Times are training wall time (the peer's
 evaluation time excluded; mtirl's included, which only favours the peer). Writes ``peer.json``
@@ -52,6 +58,8 @@ CASES = [
     {"suite": "reacher2", "task": "red", "index": 0, "env_id": "mtirl/Reacher2Red-v0",
      "bar": 0.95, "budget": 327_680, "iterations": 80},
 ]
+PEER_DEFAULT = ["grid2:airl:0-4", "grid2:gail:0", "reacher2:gail:0-4", "reacher2:airl:0-1"]
+MTIRL_DEFAULT = ["sgail", "sgail+run.update_threads=0", "airl"]
 ROUND = 16_384  # one PPO round of the documented example: 8 envs x 2048 steps
 HOLD = 3
 
@@ -90,8 +98,12 @@ def _held(points: list[dict[str, Any]], ok) -> tuple[dict | None, dict | None]:
     return first, held
 
 
-def mtirl_run(case: dict[str, Any], algo: str, seed: int, out: Path) -> dict[str, Any]:
-    spec = resolve(algo, case["suite"], seed, {"run.iterations": str(case["iterations"])})
+def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[str, Any]:
+    """`variant` is an algorithm name, optionally with ``+key=value`` overrides."""
+    algo, *sets = variant.split("+")
+    overrides = {"run.iterations": str(case["iterations"])} | dict(x.split("=", 1) for x in sets)
+    spec = resolve(algo, case["suite"], seed, overrides)
+    out = out / variant.replace("+", "_").replace("=", "-")
     summary = execute(spec, out)
     folder = Path(summary["run_dir"])
     wall = {r["iteration"]: r["wall_time"] for r in read_metrics(folder / "timing.jsonl")}
@@ -108,9 +120,10 @@ def mtirl_run(case: dict[str, Any], algo: str, seed: int, out: Path) -> dict[str
                 "iteration": p["iteration"]} if p else None
 
     best = max(p[f"eval/{case['task']}/success"] for p in points)
-    print(f"mtirl {algo} on {case['suite']} seed {seed}: task held {cut(one[1])}, "
+    print(f"mtirl {variant} on {case['suite']} seed {seed}: task held {cut(one[1])}, "
           f"both held {cut(both[1])}", flush=True)
-    return {"side": "mtirl", "algo": algo, "seed": seed, "first": cut(one[0]), "held": cut(one[1]),
+    label = algo + "".join(f" [{x}]" for x in sets)
+    return {"side": "mtirl", "algo": label, "seed": seed, "first": cut(one[0]), "held": cut(one[1]),
             "first_all_tasks": cut(both[0]), "held_all_tasks": cut(both[1]),
             "best_success": best, "env_steps": summary["env_steps"],
             "wall_time": summary["wall_time"],
@@ -157,9 +170,11 @@ def table(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str], 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default="0-2", help="mtirl seeds")
-    parser.add_argument("--peer-seeds", default="0-2", help="seeds of the peer's AIRL")
-    parser.add_argument("--gail-seeds", default="0", help="seeds of the peer's GAIL")
+    parser.add_argument("--seeds", default="0-4", help="mtirl seeds")
+    parser.add_argument("--peer", action="append", default=None, metavar="SUITE:ALGO:SEEDS",
+                        help="peer runs (repeatable; default " + " ".join(PEER_DEFAULT) + ")")
+    parser.add_argument("--mtirl", action="append", default=None, metavar="ALGO[+KEY=VALUE...]",
+                        help="mtirl runs (repeatable; default " + " ".join(MTIRL_DEFAULT) + ")")
     parser.add_argument("--only", choices=[c["suite"] for c in CASES], default=None)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     args = parser.parse_args()
@@ -170,7 +185,9 @@ def main() -> None:
     result: dict[str, Any] = {"machine": machine(), "command": "python benchmarks/peer.py " + " ".join(
         sys.argv[1:]), "cases": []}
     md = ["# mtirl against the imitation library", "", f"Command: `{result['command']}`", "",
-          "One training at a time on this machine (2 cores, 1 torch thread each). The peer: "
+          "One training at a time on this machine (2 cores; the peer with 1 torch thread, "
+          "mtirl with its defaults: 1 thread collecting, both cores in the update and for "
+          "reacher2's MuJoCo stepping). The peer: "
           "imitation 1.0.1, Stable-Baselines3 PPO generator, the hyper-parameters of imitation's "
           "documented AIRL and GAIL examples (docs/algorithms/airl.rst, gail.rst; listed in "
           "peer.json), 8 environments, greedy evaluation on 40 random starts after every PPO "
@@ -183,13 +200,14 @@ def main() -> None:
             suite = Grid2() if case["suite"] == "grid2" else Reacher2()
             _, demos = get_demos(suite, 30, 0, "absorbing")
             runs = []
-            for seed in parse_seeds(args.peer_seeds):
-                runs.append(peer_run(case, "airl", seed, demos, tmp))
-            for seed in parse_seeds(args.gail_seeds):
-                runs.append(peer_run(case, "gail", seed, demos, tmp))
-            for algo in ("sgail", "airl"):
+            for item in args.peer or PEER_DEFAULT:
+                suite_name, algo, seeds = item.split(":")
+                if suite_name == case["suite"]:
+                    for seed in parse_seeds(seeds):
+                        runs.append(peer_run(case, algo, seed, demos, tmp))
+            for variant in args.mtirl or MTIRL_DEFAULT:
                 for seed in parse_seeds(args.seeds):
-                    runs.append(mtirl_run(case, algo, seed, tmp))
+                    runs.append(mtirl_run(case, variant, seed, tmp))
             lines, medians = table(case, runs)
             peer = medians.get("imitation airl", {})
             ours = medians.get("mtirl sgail (both tasks)", {})
@@ -204,7 +222,28 @@ def main() -> None:
                           f"{case['budget']:,} steps; S-GAIL's median time on both tasks over the "
                           f"peer's median training time for the whole budget: {ratio:.3f} (an upper "
                           "bound on the true ratio)."]
-            result["cases"].append({**case, "runs": runs, "medians": medians, "ratio": ratio})
+            held_all = {k: v for k, v in medians.items()
+                        if k.startswith("imitation") and v["wall"] is not None}
+            best = min(held_all, key=lambda k: held_all[k]["wall"]) if held_all else None
+            ratios: dict[str, float | None] = {}
+            for label in sorted({r["algo"] for r in runs if r["side"] == "mtirl"
+                                 and r["algo"].startswith("sgail")}):
+                mine = [r for r in runs if r["side"] == "mtirl" and r["algo"] == label]
+                held = [r["held_all_tasks"]["wall_time"] for r in mine if r.get("held_all_tasks")]
+                if len(held) < len(mine):
+                    continue
+                med, slowest = statistics.median(held), max(held)
+                if peer.get("wall"):
+                    ratios[f"{label} both tasks / peer airl"] = med / peer["wall"]
+                    ratios[f"slowest {label} seed / peer airl median"] = slowest / peer["wall"]
+                if best:
+                    ratios[f"{label} both tasks / best peer ({best})"] = med / held_all[best]["wall"]
+                    ratios[f"slowest {label} seed / best peer ({best}) median"] = (
+                        slowest / held_all[best]["wall"])
+            lines += ["", "Ratios (medians of this invocation unless said):", ""]
+            lines += [f"- {k}: {v:.3f}" for k, v in ratios.items() if v is not None]
+            result["cases"].append({**case, "runs": runs, "medians": medians, "ratio": ratio,
+                                    "ratios": ratios})
             md += lines + [""]
             args.out.mkdir(parents=True, exist_ok=True)
             (args.out / "peer.json").write_text(json.dumps(result, indent=2) + "\n")

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
@@ -492,6 +493,27 @@ class Suite(abc.ABC):
         """Suites with the same tasks and observations but dynamics the demonstrator never saw
         (name -> suite), on which the learned reward is tested; none by default."""
         return {}
+
+
+CORES_ENV = "MTIRL_CORES"
+"""Environment variable that caps :func:`available_cores` (``mtirl matrix`` sets it for the runs it
+runs side by side, so that their threads share the machine instead of oversubscribing it)."""
+
+
+def available_cores() -> int:
+    """The cores one run may use: ``$MTIRL_CORES`` when set, else the CPUs this process may run
+    on. Suites that step in threads and the runner's update threads take their default from it."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    cap = os.environ.get(CORES_ENV, "")
+    if cap.strip():
+        try:
+            cores = min(cores, int(cap))
+        except ValueError:
+            pass
+    return max(1, cores)
 
 
 def goal_distances(positions: np.ndarray, goals: np.ndarray,

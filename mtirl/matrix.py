@@ -234,7 +234,10 @@ class LocalPool:
                 emit(result["status"], cell, result)
             return results
         ctx = mp.get_context("spawn")  # no inherited torch threads or RNG state
-        with cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx) as pool:
+        # runs side by side share the cores: each gets its part for its threads
+        share = str(max(1, default_jobs() // self.jobs))
+        with cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx,
+                                    initializer=_share_cores, initargs=(share,)) as pool:
             pending = {}
             queue = list(cells)
             while queue or pending:
@@ -515,6 +518,12 @@ def run_matrix(cells: list[Cell], out: Path, *, jobs: int | None = None,
     if executor is None:
         executor = LocalPool(jobs if jobs is not None else default_jobs())
     return executor.run(cells, out, on_event)
+
+
+def _share_cores(cores: str) -> None:
+    from mtirl.api import CORES_ENV
+
+    os.environ[CORES_ENV] = cores
 
 
 def default_jobs() -> int:

@@ -47,9 +47,10 @@ class Adam:
                 continue
             state = self.state.get(i)
             if state is None:
+                keep = torch.preserve_format
                 state = self.state[i] = {"step": 0.0,
-                                         "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
-                                         "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format)}
+                                         "exp_avg": torch.zeros_like(p, memory_format=keep),
+                                         "exp_avg_sq": torch.zeros_like(p, memory_format=keep)}
             state["step"] += 1.0
             step = state["step"]
             exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]

@@ -26,7 +26,14 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import Algorithm, AlgorithmContext, Suite, SuiteSpec, Trajectories
+from mtirl.api import (
+    Algorithm,
+    AlgorithmContext,
+    Suite,
+    SuiteSpec,
+    Trajectories,
+    available_cores,
+)
 from mtirl.config import apply_overrides, build_config, field_names, param, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
@@ -67,7 +74,14 @@ class RunConfig:
                                ge=0.0, le=1.0)
     bar_hold: int = param(3, "consecutive evaluations at the bar that count as holding it", ge=1)
     checkpoint_every: int = param(10, "write checkpoint.pt every N iterations (and at the end)", ge=1)
-    threads: int = param(1, "torch intra-op threads (1 is fastest for these small networks)", ge=1)
+    threads: int = param(1, "torch intra-op threads while collecting and evaluating (1 is fastest "
+                         "for these small batches)", ge=1)
+    update_threads: int = param(
+        1, "torch intra-op threads during the algorithm's update (0 = the cores the run may use: "
+        "$MTIRL_CORES or the CPU affinity). 0 makes the update about 1.4x faster on 2 cores, but "
+        "torch splits sums across threads, so the last bits of results and with them the path "
+        "of training differ from 1 thread's (1 keeps results identical to earlier versions)",
+        ge=0)
     sinks: tuple[str, ...] = param(("rerun",), "output sinks besides metrics.jsonl, by name in the "
                                    "entry-point group mtirl.sinks (rerun = recording.rrd)")
 
@@ -375,6 +389,7 @@ class Training:
         self.demos, self.demo_file, self.path = demos, demo_file, path
         run, seed = self.run_cfg, run_spec.seed
         torch.set_num_threads(run.threads)
+        self.update_threads = run.update_threads or available_cores()
         if algo is None:
             algo = registry.load_algorithm(run_spec.algo)(
                 AlgorithmContext(suite.spec, seed, run.iterations, tabular=suite.tabular()),
@@ -440,7 +455,9 @@ class Training:
                 t0 = time.perf_counter()
                 batch = self.collect(it)
                 t1 = time.perf_counter()
+                torch.set_num_threads(self.update_threads)
                 train = algo.update(self.demos, batch)
+                torch.set_num_threads(run.threads)
                 t2 = time.perf_counter()
                 _check_metrics(train, self.run_spec.algo, it)
                 row: dict[str, Any] = {"iteration": it, "env_steps": state.env_steps} | train

@@ -13,7 +13,6 @@ operations over all slots.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -21,21 +20,18 @@ import numpy as np
 
 
 def default_threads() -> int:
-    """Threads to step with: the cores this process may use, at most 2 (the measured gain of a
-    third thread on small models is nil against its dispatch cost)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(2, cores))
+    """Threads to step with: the run's cores (:func:`mtirl.api.available_cores`), at most 2."""
+    from mtirl.api import available_cores
+
+    return min(2, available_cores())
 
 
 class MjBatch:
     """`n` ``MjData`` of `model`; :meth:`step` advances them all and gathers their state.
 
-    After every :meth:`step` (and :meth:`reset`) the arrays ``qpos`` [n, nq], ``qvel`` [n, nv]
-    and ``xpos`` [n, len(bodies), 3] (the world positions of `bodies`, as ``data.xpos`` holds
-    them after the step) hold every slot's values.
+    After every :meth:`step` (and :meth:`reset`) the arrays ``qpos`` [n, nq] and ``qvel``
+    [n, nv] hold every slot's values, and :meth:`body_xpos` the world positions of `bodies` as
+    ``data.xpos`` holds them after the step.
     """
 
     def __init__(self, model: Any, n: int, bodies: tuple[int, ...], threads: int = 0) -> None:
@@ -47,25 +43,37 @@ class MjBatch:
         self.bodies = list(bodies)
         self.qpos = np.zeros((self.n, model.nq))
         self.qvel = np.zeros((self.n, model.nv))
-        self.xpos = np.zeros((self.n, len(self.bodies), 3))
+        self._xpos_all = np.zeros((self.n, model.nbody, 3))
+        # each MjData's arrays as numpy views, fetched once (a fresh view per access costs more
+        # than the copy)
+        self._views = [(d.qpos, d.qvel, d.xpos) for d in self.datas]
         self.threads = default_threads() if threads <= 0 else int(threads)
         bounds = np.linspace(0, self.n, min(self.threads, max(self.n, 1)) + 1).astype(int)
         self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
         self._pool = (ThreadPoolExecutor(len(self._chunks) - 1, thread_name_prefix="mtirl-mj")
                       if len(self._chunks) > 1 else None)
 
-    def _gather(self, i: int, d: Any) -> None:
-        self.qpos[i] = d.qpos
-        self.qvel[i] = d.qvel
-        self.xpos[i] = d.xpos[self.bodies]
+    def body_xpos(self) -> np.ndarray:
+        """[n, len(bodies), 3] world positions of the bodies named at construction."""
+        return self._xpos_all[:, self.bodies]
+
+    def _gather(self, i: int) -> None:
+        qpos, qvel, xpos = self._views[i]
+        self.qpos[i] = qpos
+        self.qvel[i] = qvel
+        self._xpos_all[i] = xpos
 
     def _step_chunk(self, lo: int, hi: int, ctrl: np.ndarray, nstep: int) -> None:
-        mj_step, m, datas = self._mujoco.mj_step, self.model, self.datas
+        mj_step, m, datas, views = self._mujoco.mj_step, self.model, self.datas, self._views
+        qpos_out, qvel_out, xpos_out = self.qpos, self.qvel, self._xpos_all
         for i in range(lo, hi):
             d = datas[i]
-            d.ctrl[:] = ctrl[i]
+            d.ctrl = ctrl[i]
             mj_step(m, d, nstep)
-            self._gather(i, d)
+            qpos, qvel, xpos = views[i]
+            qpos_out[i] = qpos
+            qvel_out[i] = qvel
+            xpos_out[i] = xpos
 
     def step(self, ctrl: np.ndarray, nstep: int) -> None:
         """Set every slot's controls to ``ctrl[i]`` and call ``mj_step(model, data, nstep)``.
@@ -95,7 +103,7 @@ class MjBatch:
             d.qpos[:] = qpos[k]
             d.qvel[:] = qvel[k]
             mj.mj_forward(self.model, d)
-            self._gather(int(i), d)
+            self._gather(int(i))
 
     def close(self) -> None:
         if self._pool is not None:

@@ -271,7 +271,7 @@ class Reacher2VectorEnv(VectorEnv):
                               -1).astype(np.float32)
 
     def _info(self) -> dict[str, Any]:
-        tips = self.batch.xpos[:, 0, :2].copy()
+        tips = self._xpos[:, 0, :2].copy()
         last = self._t >= self.horizon
         distance = np.hypot(*(tips - self._targets).T)
         return {"position": tips, "success": last & (distance < self.success_radius)}
@@ -284,6 +284,7 @@ class Reacher2VectorEnv(VectorEnv):
         qpos[:, 1] = 0.0
         qpos[:, 2:4] = self._targets  # the target's slide joints equal its world xy
         self.batch.reset(np.arange(self.num_envs), qpos, np.zeros((self.num_envs, self.model.nv)))
+        self._xpos = self.batch.body_xpos()
         self._t = 0
         return self._obs(), self._info()
 
@@ -291,7 +292,8 @@ class Reacher2VectorEnv(VectorEnv):
         a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2), -1.0, 1.0)
         self.batch.step(a, self.frame_skip)
         self._t += 1
-        d = self.batch.xpos[:, 0] - self.batch.xpos[:, 1]
+        self._xpos = xpos = self.batch.body_xpos()
+        d = xpos[:, 0] - xpos[:, 1]
         # Reacher-v5's _get_rew, the terms in Reacher2Env.step's order
         reward_dist = -np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
         reward_ctrl = -(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1])
