@@ -22,10 +22,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from mtirl.errors import BatchShapeError
-
-API_VERSION = "0.2"
-"""Bumped whenever a contract below changes incompatibly (docs/PLUGINS.md lists the changes)."""
+from mtirl import API_VERSION  # noqa: F401  (re-exported; bumped whenever a contract below
+from mtirl.errors import BatchShapeError  #   changes incompatibly: docs/PLUGINS.md lists them)
 
 
 @dataclass(frozen=True)

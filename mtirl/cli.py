@@ -39,18 +39,31 @@ def _fail(exc: Exception) -> typer.Exit:
 
 
 @app.command("list")
-def list_plugins() -> None:
-    """List registered algorithms and suites (a plugin that fails to import shows its error)."""
+def list_plugins(
+    check: Annotated[bool, typer.Option(
+        "--check", help="import every plugin and show which load (slower: imports torch and "
+        "each suite's simulator)")] = False,
+) -> None:
+    """List registered algorithms and suites (with --check, whether each imports)."""
     try:
-        statuses = registry.status_all()
+        statuses = registry.status_all() if check else registry.describe_all()
     except MtirlError as exc:
         raise _fail(exc) from None
-    table = Table("kind", "name", "from", "status", "description")
+    columns = ("kind", "name", "from", "status", "description") if check else (
+        "kind", "name", "from", "description")
+    table = Table(*columns)
     for s in statuses:
-        table.add_row(s.entry.kind, s.entry.name, s.entry.distribution,
-                      "[green]ok[/]" if s.ok else "[red]broken[/]",
-                      s.doc if s.ok else f"[red]{s.error}[/]")
+        if check:
+            table.add_row(s.entry.kind, s.entry.name, s.entry.distribution,
+                          "[green]ok[/]" if s.ok else "[red]broken[/]",
+                          s.doc if s.ok else f"[red]{escape(s.error)}[/]")
+        else:
+            table.add_row(s.entry.kind, s.entry.name, s.entry.distribution,
+                          s.doc if s.ok else f"[red]{escape(s.error)}[/]")
     console.print(table)
+    if not check:
+        console.print("(read without importing the plugins; `mtirl list --check` imports each "
+                      "and shows which load)", style="dim")
 
 
 @app.command()

@@ -7,19 +7,34 @@ built-ins do exactly the same.
 
 from __future__ import annotations
 
+import ast
 import difflib
 import importlib.metadata as md
+import importlib.util
 import traceback
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from mtirl.api import Algorithm, Suite
 from mtirl.errors import DuplicateNameError, PluginLoadError, UnknownNameError
-from mtirl.sinks import Sink
+
+if TYPE_CHECKING:
+    from mtirl.api import Algorithm, Suite
+    from mtirl.sinks import Sink
 
 GROUPS = {"algorithm": "mtirl.algorithms", "suite": "mtirl.suites", "sink": "mtirl.sinks"}
-_BASES: dict[str, type] = {"algorithm": Algorithm, "suite": Suite, "sink": Sink}
 _NEEDS_CONFIG = ("algorithm", "suite")
+
+
+def _base(kind: str) -> type:
+    """The class a plugin of `kind` must subclass (imported here, not at start-up: mtirl.api
+    imports torch)."""
+    if kind == "sink":
+        from mtirl.sinks import Sink
+
+        return Sink
+    from mtirl.api import Algorithm, Suite
+
+    return Algorithm if kind == "algorithm" else Suite
 
 
 @dataclass(frozen=True)
@@ -76,7 +91,7 @@ def load(kind: str, name: str) -> Any:
         raise PluginLoadError(
             f"{kind} {name!r} ({entry.value}, from {entry.distribution}) failed to import: "
             f"{type(exc).__name__}: {exc}") from exc
-    base = _BASES[kind]
+    base = _base(kind)
     if not (isinstance(obj, type) and issubclass(obj, base)):
         raise PluginLoadError(f"{kind} {name!r} ({entry.value}) is not a subclass of "
                               f"mtirl.api.{base.__name__}")
@@ -129,3 +144,40 @@ def status_all() -> list[Status]:
             doc = (cls.__doc__ or "").strip().splitlines()
             out.append(Status(entry, True, doc[0] if doc else ""))
     return out
+
+
+def describe_all() -> list[Status]:
+    """Every plugin with the first line of its class docstring, read from the module's source
+    without importing it (``mtirl list``); ``ok`` False, with the reason, when the module cannot
+    be found. Whether a plugin imports is :func:`status_all`'s question."""
+    out = []
+    for kind in GROUPS:
+        for entry in entries(kind).values():
+            module_name, _, attr = entry.value.partition(":")
+            try:
+                spec = importlib.util.find_spec(module_name)
+            except (ImportError, ValueError) as exc:  # a parent package fails to import
+                out.append(Status(entry, False, "", f"{type(exc).__name__}: {exc}"))
+                continue
+            if spec is None:
+                out.append(Status(entry, False, "", f"module {module_name} not found"))
+                continue
+            out.append(Status(entry, True, _static_doc(spec.origin, attr.split(".")[-1])))
+    return out
+
+
+def _static_doc(path: str | None, name: str) -> str:
+    """First docstring line of class (or function) `name` defined at the top of the module at
+    `path`; empty when it cannot be read that way (an alias, a compiled module)."""
+    if not path or not path.endswith(".py"):
+        return ""
+    try:
+        with open(path, encoding="utf-8") as f:
+            tree = ast.parse(f.read())
+    except (OSError, SyntaxError, UnicodeDecodeError):
+        return ""
+    for node in tree.body:
+        if isinstance(node, (ast.ClassDef, ast.FunctionDef)) and node.name == name:
+            doc = (ast.get_docstring(node) or "").strip().splitlines()
+            return doc[0] if doc else ""
+    return ""

@@ -10,9 +10,28 @@ runner = CliRunner()
 
 
 def test_list_shows_builtins():
-    result = runner.invoke(app, ["list"])
+    result = runner.invoke(app, ["list"], terminal_width=200)
     assert result.exit_code == 0, result.output
-    assert "sgail" in result.output and "grid2" in result.output and "ok" in result.output
+    assert "sgail" in result.output and "grid2" in result.output
+    # descriptions come from the class docstrings, read without importing
+    assert "two-goal" in result.output
+    assert "--check" in result.output
+    result = runner.invoke(app, ["list", "--check"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "ok" in result.output and "broken" not in result.output
+
+
+def test_list_without_check_imports_neither_torch_nor_any_plugin():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom typer.testing import CliRunner\nfrom mtirl.cli import app\n"
+            "r = CliRunner().invoke(app, ['list'])\nassert r.exit_code == 0, r.output\n"
+            "heavy = [m for m in ('torch', 'gymnasium', 'mujoco', 'rerun', 'mtirl.api', "
+            "'mtirl_plugins.sgail', 'mtirl_tasks.grid2') if m in sys.modules]\n"
+            "print('HEAVY', heavy)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "HEAVY []" in out.stdout, out.stdout + out.stderr
 
 
 def test_describe_prints_fields_with_defaults_and_docs():

@@ -60,3 +60,19 @@ def test_duplicate_names_are_an_error(fake_plugins):
         md.EntryPoint("sgail", "someone_else.sgail:SGAIL", "mtirl.algorithms"))
     with pytest.raises(DuplicateNameError, match="registered twice"):
         registry.entries("algorithm")
+
+
+def test_describe_all_reads_docstrings_without_importing(fake_plugins):
+    fake_plugins["mtirl.algorithms"].append(
+        md.EntryPoint("broken", "broken_plugin_mod:Algo", "mtirl.algorithms"))
+    fake_plugins["mtirl.algorithms"].append(
+        md.EntryPoint("ghost", "no_such_module_zzz:Algo", "mtirl.algorithms"))
+    for name in ("mtirl_plugins.sgail", "broken_plugin_mod"):
+        sys.modules.pop(name, None)
+    rows = {s.entry.name: s for s in registry.describe_all()}
+    assert rows["sgail"].ok and rows["sgail"].doc.startswith("S-GAIL")
+    assert rows["grid2"].doc.startswith("The S-GAIL paper's two-goal")
+    # a module that exists is listed (its import error is --check's business), a missing one is not
+    assert rows["broken"].ok and rows["broken"].doc == ""
+    assert not rows["ghost"].ok and "no_such_module_zzz not found" in rows["ghost"].error
+    assert "mtirl_plugins.sgail" not in sys.modules and "broken_plugin_mod" not in sys.modules
