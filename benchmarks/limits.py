@@ -1,104 +1,240 @@
-"""How much of the simulators' own speed training keeps: raw environment steps per second
-against S-GAIL's training throughput, on grid2 and reacher2, plus a profile of the training loop
-and the before/after of the hot spot fixed in reacher2's environment step.
+"""How close each suite's training comes to what this machine can do: the physics' own speed
+(bare ``mj_step`` on one core and on both), the suite's vector env, collection and training
+throughput, and the update's floor (its matmul FLOPs over the measured matmul rate).
 
-    python benchmarks/limits.py [--repeats 5] [--iterations 40] [--out results/bench]
+    python benchmarks/limits.py [--repeats 5] [--iterations 5] [--suites grid2,reacher2,...]
+        [--out results/bench]
 
-Everything is measured in this one invocation, one thing at a time. Raw rates: medians of
-`repeats` measurements (random actions on the grid, a fixed action on the reacher; every slot
-running throughout). Training throughput: environment steps (evaluation episodes not counted)
-per second of wall time of a default S-GAIL run of `iterations` iterations, learning,
-evaluation and recording included; median of 3 runs. Writes ``limits.json`` and ``limits.md``.
+Everything is measured in this one invocation, one thing at a time. Rates are medians of
+`repeats` (min and max beside them).
+
+- bare mj_step, 1 core: `slots` copies of each task's MuJoCo model (``MjData`` each), stepped in
+  a Python loop of ``mj_step(model, data, frame_skip)`` from rest with zero controls: one call
+  per environment step and nothing else (no observation, no reward).
+- bare mj_step, 2 cores: the same in two processes at once, each with its own copies; the sum
+  of their rates. This is the ceiling for anything that steps this model on this machine.
+- env: the suite's own vector env as training builds it (``make_env(envs_per_task)``), random
+  actions in [-1, 1], every slot to the horizon or its end.
+- collection: ``mtirl.rollout.collect`` with S-GAIL's initial policy (policy forward passes
+  and the padding bookkeeping included); training: S-GAIL's collect + update loop with the
+  run defaults (no evaluation, no recording), both as environment steps per second.
+- update floor: the multiply-adds of every forward and backward pass of one S-GAIL update
+  (counted from the networks' layer sizes and the batch's rows; a backward pass counts as two
+  forward passes, a Hessian-vector product of TRPO as four) at the measured float32 matmul rate
+  of a [4096, 128] x [128, 128] product.
+
+Writes ``limits.json`` and ``limits.md``.
 """
 
 from __future__ import annotations
 
 import argparse
-import cProfile
 import json
-import pstats
-import tempfile
-from contextlib import contextmanager
+import multiprocessing as mp
+import statistics
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from common import machine, repeat, spread
-from grid2_speed import env_steps_per_second
-from gymnasium.envs.mujoco.reacher_v5 import ReacherEnv
-from mtirl_tasks import reacher2
-from mtirl_tasks.reacher2 import Reacher2
-from reacher2_speed import single_rate, sync_reacher, vector_rate
+from common import machine, spread
 
-from mtirl.runner import execute, resolve
+from mtirl import registry
+from mtirl.api import AlgorithmContext, available_cores
+from mtirl.demos import get_demos
+from mtirl.rollout import collect
+from mtirl.runner import resolve
 
-
-def gymnasium_step(self, action):
-    """reacher2's step before the fix: gymnasium's ReacherEnv.step (which computes its
-    observation, reward and reward info through name lookups), then the success info."""
-    action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
-    obs, reward, _, _, _ = ReacherEnv.step(self, action)
-    self._t += 1
-    last = self._t >= self.horizon
-    tip = self.get_body_com("fingertip")[:2].copy()
-    return obs, float(reward), False, last, self._info(tip, last)
+SUITES = ("grid2", "reacher2", "reacher2+suite.stepping=processes", "maze2",
+          "maze2+suite.stepping=processes", "maze4", "mw-reach2", "mw-push2", "mw-mt10")
+"""Rows: a suite, optionally with ``+key=value`` overrides."""
+MUJOCO = {"reacher2", "maze2", "maze4", "mw-reach2", "mw-push2", "mw-mt10"}
 
 
-@contextmanager
-def step_before_fix():
-    fast = reacher2.Reacher2Env.step
-    reacher2.Reacher2Env.step = gymnasium_step
+# -- the physics alone --------------------------------------------------------------------------
+def task_models(suite_name: str) -> list[tuple[Any, int]]:
+    """(MjModel, frame skip) of each task's simulation, as the suite's environments build it."""
+    if suite_name == "reacher2":
+        from mtirl_tasks.reacher2 import Reacher2Env
+
+        out = []
+        for task in (0, 1):
+            env = Reacher2Env(task)
+            out.append((env.model, env.frame_skip))
+        return out
+    if suite_name.startswith("maze"):
+        from mtirl_tasks.pointmaze import MazeTaskEnv
+
+        n = 2 if suite_name == "maze2" else 4
+        envs = [MazeTaskEnv(t, suite_name) for t in range(n)]
+        return [(e.env.point_env.model, e.env.point_env.frame_skip) for e in envs]
+    from mtirl_tasks.sawyer import SUITE_TASKS, SawyerTaskEnv
+
+    envs = [SawyerTaskEnv(t, suite_name) for t in range(len(SUITE_TASKS[suite_name]()))]
+    return [(e.env.model, e.env.frame_skip) for e in envs]
+
+
+def bare_rate(suite_name: str, slots: int, steps: int) -> float:
+    """Environment steps per second of bare mj_step over `slots` copies of each task's model."""
+    import mujoco
+
+    pairs = [(m, k, mujoco.MjData(m)) for m, k in task_models(suite_name) for _ in range(slots)]
+    for m, _, d in pairs:
+        mujoco.mj_forward(m, d)
+    step = mujoco.mj_step
+    start = time.perf_counter()
+    for _ in range(steps):
+        for m, k, d in pairs:
+            step(m, d, k)
+    return len(pairs) * steps / (time.perf_counter() - start)
+
+
+def _bare_worker(suite_name: str, slots: int, steps: int, barrier: Any, out: Any) -> None:
+    torch.set_num_threads(1)
+    bare_rate(suite_name, slots, 2)  # build and warm up before the common start
+    barrier.wait()
+    out.put(bare_rate(suite_name, slots, steps))
+
+
+def bare_rate_two_cores(suite_name: str, slots: int, steps: int) -> float:
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(2), ctx.Queue()
+    procs = [ctx.Process(target=_bare_worker, args=(suite_name, slots, steps, barrier, out))
+             for _ in range(2)]
+    for p in procs:
+        p.start()
+    rates = [out.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+# -- the suite's environment, collection, training -------------------------------------------------
+def _setup(case: str, iterations: int, overrides: dict[str, str] | None = None):
+    """`case` is a suite name with optional ``+key=value`` overrides."""
+    suite_name, *sets = case.split("+")
+    overrides = dict(x.split("=", 1) for x in sets) | dict(overrides or {})
+    spec = resolve("sgail", suite_name, 0, overrides, iterations=iterations)
+    suite = registry.load_suite(suite_name)(spec.suite_config)
+    return spec, suite
+
+
+def env_rate(suite_name: str) -> float:
+    spec, suite = _setup(suite_name, 1)
+    env = suite.make_env(spec.run.envs_per_task, seed=0)
+    rng = np.random.default_rng(0)
+    discrete = suite.spec.discrete
     try:
-        yield
+        env.reset(seed=1)
+        running = np.ones(env.num_envs, dtype=bool)
+        taken, start = 0, time.perf_counter()
+        for _ in range(suite.spec.horizon):
+            if discrete:
+                a = rng.integers(0, suite.spec.action_dim, env.num_envs)
+            else:
+                a = rng.uniform(-1, 1, (env.num_envs, suite.spec.action_dim)).astype(np.float32)
+            _, _, term, trunc, _ = env.step(a)
+            taken += int(running.sum())
+            running &= ~(np.asarray(term) | np.asarray(trunc))
+            if not running.any():
+                break
+        return taken / (time.perf_counter() - start)
     finally:
-        reacher2.Reacher2Env.step = fast
+        env.close()
 
 
-def training_rate(suite: str, iterations: int, runs: int = 3) -> dict[str, float]:
+def loop_rates(suite_name: str, iterations: int,
+               overrides: dict[str, str] | None = None) -> dict[str, float]:
+    """Collection and collect + update throughput of S-GAIL with the run's thread settings."""
+    spec, suite = _setup(suite_name, iterations, overrides)
+    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    run = spec.run
+    update_threads = run.update_threads or available_cores()
+    torch.set_num_threads(run.threads)
+    algo = registry.load_algorithm("sgail")(
+        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
+    env = suite.make_env(run.envs_per_task, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    gen = torch.Generator().manual_seed(0)
+    steps, collect_s, update_s = 0, 0.0, 0.0
+    try:
+        for it in range(iterations):
+            t0 = time.perf_counter()
+            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                            terminal=run.terminal, deterministic=False, generator=gen, seed=it)
+            t1 = time.perf_counter()
+            torch.set_num_threads(update_threads)
+            algo.update(demos, batch)
+            torch.set_num_threads(run.threads)
+            update_s += time.perf_counter() - t1
+            collect_s += t1 - t0
+            steps += batch.env_steps
+    finally:
+        env.close()
+    return {"collection": steps / collect_s, "training": steps / (collect_s + update_s),
+            "update_share": update_s / (collect_s + update_s),
+            "update_ms_per_iteration": 1000 * update_s / iterations}
+
+
+# -- the update's floor -------------------------------------------------------------------------
+def _macs(module: torch.nn.Module) -> int:
+    return sum(m.in_features * m.out_features for m in module.modules()
+               if isinstance(m, torch.nn.Linear))
+
+
+def matmul_gflops(threads: int, repeats: int) -> float:
+    torch.set_num_threads(threads)
+    a, b = torch.randn(4096, 128), torch.randn(128, 128)
+    for _ in range(20):
+        a @ b
     rates = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for _ in range(runs):
-            s = execute(resolve("sgail", suite, 0, {"run.iterations": str(iterations)}), Path(tmp),
-                        force=True)
-            rates.append(s["env_steps"] / s["wall_time"])
-    return spread(rates)
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(200):
+            a @ b
+        rates.append(200 * 2 * 4096 * 128 * 128 / (time.perf_counter() - start) / 1e9)
+    torch.set_num_threads(1)
+    return statistics.median(rates)
 
 
-def profile(iterations: int) -> list[dict[str, Any]]:
-    """Share of a reacher2 run's time by phase (cProfile, cumulative time of the entry points)."""
-    prof = cProfile.Profile()
-    with tempfile.TemporaryDirectory() as tmp:
-        spec = resolve("sgail", "reacher2", 0, {"run.iterations": str(iterations)})
-        prof.enable()
-        execute(spec, Path(tmp))
-        prof.disable()
-    stats = pstats.Stats(prof).stats  # (file, line, name) -> (cc, nc, tt, ct, callers)
-    total = sum(v[2] for v in stats.values())
+def update_flops(suite_name: str) -> dict[str, float]:
+    """Multiply-adds of one S-GAIL update at the suite's default batch (see the module doc)."""
+    spec, suite = _setup(suite_name, 2)
+    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    algo = registry.load_algorithm("sgail")(AlgorithmContext(suite.spec, 0, 2), spec.algo_config)
+    env = suite.make_env(spec.run.envs_per_task, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                    terminal=spec.run.terminal, deterministic=False,
+                    generator=torch.Generator().manual_seed(0), seed=0)
+    env.close()
+    cfg, g = spec.algo_config, spec.algo_config.generator
+    d, p, v = _macs(algo.disc), _macs(algo.learner.policy), _macs(algo.learner.value)
+    rg, re = int(batch.valid.sum()), int(demos.valid.sum())
+    acted, rows_v = int(batch.acted.sum()), batch.obs.shape[0] * batch.obs.shape[1]
+    fvp = min(g.fvp_samples, acted) if g.fvp_samples > 0 else acted
+    parts = {
+        "discriminator steps": cfg.disc_steps * (rg + re) * 3 * d,
+        "log pi for the discriminator": (rg + re) * p,
+        "rewards and discriminator metrics": (rg + re) * d + rg * p,
+        "values for GAE": rows_v * v,
+        "value regression": g.value_epochs * rg * 3 * v,
+        "TRPO gradient and old policy": acted * p * 4,
+        "TRPO Fisher-vector products": fvp * p * (2 + 2 + 4 * (g.cg_iters + 1)),
+        "TRPO line search (one trial) and entropy": acted * p * 3,
+    }
+    return {k: 2.0 * val for k, val in parts.items()}  # FLOPs
 
-    def cumulative(file_end: str, name: str) -> float:
-        return sum(v[3] for (f, _, n), v in stats.items() if f.endswith(file_end) and n == name)
 
-    rows = [
-        ("environment step (SyncVectorEnv.step: MuJoCo + gymnasium + reacher2)",
-         cumulative("sync_vector_env.py", "step")),
-        ("  of which mj_step (MuJoCo itself)",
-         sum(v[2] for (_, _, n), v in stats.items() if "mj_step" in n)),
-        ("learning: algorithm update (discriminator, rewards, value, TRPO)",
-         cumulative("adversarial_base.py", "update")),
-        ("  of which the generator (value regression, TRPO)", cumulative("learner.py", "update")),
-        ("policy actions during collection", cumulative("policies.py", "act")),
-        ("evaluation (greedy and sampled episodes, distances)", cumulative("evaluation.py", "evaluate")),
-        ("rendered episodes", cumulative("reacher2.py", "render")),
-    ]
-    return [{"phase": name, "seconds": sec, "share": sec / total} for name, sec in rows] + [
-        {"phase": "total (profiled)", "seconds": total, "share": 1.0}]
-
-
+# -- report ------------------------------------------------------------------------------------
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--iterations", type=int, default=40)
+    parser.add_argument("--iterations", type=int, default=5)
+    parser.add_argument("--suites", default=",".join(SUITES))
+    parser.add_argument("--slots", type=int, default=64, help="bare mj_step copies per task")
+    parser.add_argument("--bare-steps", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     parser.add_argument("--markdown-only", action="store_true",
                         help="rewrite limits.md from the limits.json already there")
@@ -107,72 +243,101 @@ def main() -> None:
         write_markdown(json.loads((args.out / "limits.json").read_text()), args.out / "limits.md")
         return
     torch.set_num_threads(1)
-    rows: list[dict[str, Any]] = []
-
-    for batch in (2, 128, 1024, 16384):
-        rows.append({"suite": "grid2", "what": f"raw GridVectorEnv, batch {batch}"}
-                    | spread(env_steps_per_second(batch, args.repeats)))
-        print(rows[-1], flush=True)
-    grid_train = training_rate("grid2", args.iterations * 2)
-    rows.append({"suite": "grid2", "what": "S-GAIL training (batch 128 = 64 per task)"} | grid_train)
-
-    rows.append({"suite": "reacher2", "what": "raw Reacher-v5, single env (gym.make)"}
-                | repeat(single_rate, args.repeats))
-    env = sync_reacher(128)
-    sync = repeat(lambda: vector_rate(env), args.repeats)
-    env.close()
-    rows.append({"suite": "reacher2", "what": "raw Reacher-v5, SyncVectorEnv of 128"} | sync)
-    for label, ctx in (("before the fix", step_before_fix), ("after", None)):
-        if ctx is None:
-            env = Reacher2().make_env(64, 0)
-            rate = repeat(lambda e=env: vector_rate(e), args.repeats)
-        else:
-            with ctx():
-                env = Reacher2().make_env(64, 0)
-                rate = repeat(lambda e=env: vector_rate(e), args.repeats)
-        env.close()
-        rows.append({"suite": "reacher2", "what": f"raw reacher2 env, SyncVectorEnv of 128, step {label}"}
-                    | rate)
-        print(rows[-1], flush=True)
-    with step_before_fix():
-        before = training_rate("reacher2", args.iterations)
-    rows.append({"suite": "reacher2", "what": "S-GAIL training, step before the fix"} | before)
-    after = training_rate("reacher2", args.iterations)
-    rows.append({"suite": "reacher2", "what": "S-GAIL training (batch 128 = 64 per task)"} | after)
-    phases = profile(args.iterations)
-
-    grid_raw = next(r for r in rows if r["what"].endswith("batch 128"))
-    ours_raw = rows[-3]
-    result = {
+    suites = args.suites.split(",")
+    result: dict[str, Any] = {
         "machine": machine(),
-        "command": f"python benchmarks/limits.py --repeats {args.repeats} --iterations {args.iterations}",
-        "rows": rows, "profile": phases,
-        "ratios": {
-            "grid2 training / raw batch 128": grid_train["median"] / grid_raw["median"],
-            "reacher2 training / raw Reacher-v5 SyncVectorEnv of 128": after["median"] / sync["median"],
-            "reacher2 training / raw reacher2 env of 128": after["median"] / ours_raw["median"],
-            "reacher2 training after / before the step fix": after["median"] / before["median"],
-        },
-    }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "limits.json").write_text(json.dumps(result, indent=2) + "\n")
+        "command": f"python benchmarks/limits.py --repeats {args.repeats} --iterations "
+                   f"{args.iterations}"
+                   + (f" --suites {args.suites}" if args.suites != ",".join(SUITES) else ""),
+        "matmul_gflops": {"1 thread": matmul_gflops(1, args.repeats),
+                          "2 threads": matmul_gflops(2, args.repeats)},
+        "suites": {}}
+    print(result["matmul_gflops"], flush=True)
+    bare: dict[str, dict[str, Any]] = {}
+    for name in suites:
+        row: dict[str, Any] = {}
+        base = name.split("+")[0]
+        if base in MUJOCO:
+            if base not in bare:
+                bare[base] = {
+                    "bare_1core": spread([bare_rate(base, args.slots, args.bare_steps)
+                                          for _ in range(args.repeats)]),
+                    "bare_2cores": spread([bare_rate_two_cores(base, args.slots, args.bare_steps)
+                                           for _ in range(args.repeats)])}
+            row |= bare[base]
+        row["env"] = spread([env_rate(name) for _ in range(args.repeats)])
+        loops = [loop_rates(name, args.iterations) for _ in range(args.repeats)]
+        for key in ("collection", "training", "update_share", "update_ms_per_iteration"):
+            row[key] = spread([x[key] for x in loops])
+        if name in ("grid2", "reacher2", "reacher2+suite.stepping=processes"):
+            fast = [loop_rates(name, args.iterations, {"run.update_threads": "0"})
+                    for _ in range(args.repeats)]
+            for key in ("training", "update_ms_per_iteration"):
+                row[f"{key}_update_threads_0"] = spread([x[key] for x in fast])
+            flops = update_flops(name)
+            row["update_flops"] = flops
+            total = sum(flops.values())
+            row["update_floor_ms"] = {
+                t: 1000 * total / (result["matmul_gflops"][t] * 1e9) for t in result["matmul_gflops"]}
+        result["suites"][name] = row
+        print(name, {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
+                     for k, v in row.items()}, flush=True)
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "limits.json").write_text(json.dumps(result, indent=2) + "\n")
     write_markdown(result, args.out / "limits.md")
 
 
+def held_back(r: dict[str, Any]) -> str:
+    """Where the loop's time goes, from the measured rates: the update's share of collect +
+    update, the part of collection spent outside the env's own stepping (policy forward passes,
+    padding bookkeeping), and the env's rate against the physics' on both cores."""
+    parts = [f"update {r['update_share']['median']:.0%} of the loop",
+             f"policy and bookkeeping {1 - r['collection']['median'] / r['env']['median']:.0%} "
+             "of collection"]
+    if r.get("bare_2cores"):
+        parts.append(f"env at {r['env']['median'] / r['bare_2cores']['median']:.0%} of the "
+                     "2-core physics")
+    return "; ".join(parts)
+
+
 def write_markdown(result: dict[str, Any], path: Path) -> None:
-    rows, phases = result["rows"], result["profile"]
-    iterations = result["command"].split("--iterations ")[-1]
-    md = ["# Limits: simulator speed against training throughput", "",
-          f"Command: `{result['command']}`", "",
-          "| suite | what | steps/s (median) | min | max | repeats |", "|---|---|---:|---:|---:|---:|"]
-    md += [f"| {r['suite']} | {r['what']} | {r['median']:,.0f} | {r['min']:,.0f} | {r['max']:,.0f} "
-           f"| {r['repeats']} |" for r in rows]
-    md += ["", "Ratios (medians from this run):", ""]
-    md += [f"- {k}: {v:.3g}" for k, v in result["ratios"].items()]
-    md += ["", f"## Where a reacher2 training run spends its time ({iterations} iterations, "
-           "cProfile; indented rows are part of the row above)", "",
-           "| phase | seconds | share |", "|---|---:|---:|"]
-    md += [f"| {p['phase']} | {p['seconds']:.1f} | {p['share']:.0%} |" for p in phases]
+    def cell(d: dict[str, float] | None) -> str:
+        return "-" if not d else f"{d['median']:,.0f} ({d['min']:,.0f}-{d['max']:,.0f})"
+
+    mm = result["matmul_gflops"]
+    md = ["# Limits: what each suite's training keeps of the machine's speed", "",
+          f"Command: `{result['command']}`. {result['machine']['cpus']} CPUs. Environment steps "
+          "per second, median (min-max) over the repeats; see the script's docstring for what "
+          f"each column steps. float32 matmul [4096, 128] x [128, 128]: {mm['1 thread']:.1f} "
+          f"GFLOP/s on 1 thread, {mm['2 threads']:.1f} on 2.", "",
+          "| suite | bare mj_step, 1 core | bare mj_step, 2 cores | suite env | collection | "
+          "training | training / bare 2 cores | collection / bare 2 cores | update share | "
+          "where the time goes |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, r in result["suites"].items():
+        bare2 = r.get("bare_2cores")
+        frac_t = f"{r['training']['median'] / bare2['median']:.0%}" if bare2 else "-"
+        frac_c = f"{r['collection']['median'] / bare2['median']:.0%}" if bare2 else "-"
+        md.append(f"| {name} | {cell(r.get('bare_1core'))} | {cell(bare2)} | {cell(r['env'])} | "
+                  f"{cell(r['collection'])} | {cell(r['training'])} | {frac_t} | {frac_c} | "
+                  f"{r['update_share']['median']:.0%} | {held_back(r)} |")
+    md += ["", "## The update's floor (S-GAIL, one iteration at the suite's default batch)", "",
+           "| suite | update FLOPs | floor at 1 thread (ms) | measured, 1 thread (ms) | "
+           "floor at 2 threads (ms) | measured, `run.update_threads=0` (ms) | training, "
+           "`run.update_threads=0` |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for name, r in result["suites"].items():
+        if "update_flops" not in r:
+            continue
+        total = sum(r["update_flops"].values())
+        fl = r["update_floor_ms"]
+        md.append(f"| {name} | {total / 1e9:.2f} G | {fl['1 thread']:.0f} | "
+                  f"{r['update_ms_per_iteration']['median']:.0f} | {fl['2 threads']:.0f} | "
+                  f"{r['update_ms_per_iteration_update_threads_0']['median']:.0f} | "
+                  f"{cell(r['training_update_threads_0'])} |")
+    for name, r in result["suites"].items():
+        if "update_flops" in r:
+            total = sum(r["update_flops"].values())
+            md += ["", f"{name}: " + ", ".join(f"{k} {v / total:.0%}"
+                                              for k, v in r["update_flops"].items()) + "."]
     path.write_text("\n".join(md) + "\n")
     print("\n".join(md))
 

@@ -185,9 +185,9 @@ def main() -> None:
     result: dict[str, Any] = {"machine": machine(), "command": "python benchmarks/peer.py " + " ".join(
         sys.argv[1:]), "cases": []}
     md = ["# mtirl against the imitation library", "", f"Command: `{result['command']}`", "",
-          "One training at a time on this machine (2 cores; the peer with 1 torch thread, "
-          "mtirl with its defaults: 1 thread collecting, both cores in the update and for "
-          "reacher2's MuJoCo stepping). The peer: "
+          "One training at a time on this machine (2 cores; the peer with 1 torch thread; "
+          "mtirl with its defaults - 1 torch thread, reacher2's MuJoCo slots stepped on 2 "
+          "threads - and, in the rows marked so, its update on both cores). The peer: "
           "imitation 1.0.1, Stable-Baselines3 PPO generator, the hyper-parameters of imitation's "
           "documented AIRL and GAIL examples (docs/algorithms/airl.rst, gail.rst; listed in "
           "peer.json), 8 environments, greedy evaluation on 40 random starts after every PPO "

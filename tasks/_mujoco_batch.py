@@ -13,6 +13,9 @@ operations over all slots.
 
 from __future__ import annotations
 
+import os
+import sys
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -24,6 +27,17 @@ def default_threads() -> int:
     from mtirl.api import available_cores
 
     return min(2, available_cores())
+
+
+def make_batch(model: Any, n: int, bodies: tuple[int, ...], threads: int = 0,
+               stepping: str = "threads") -> MjBatch:
+    """An :class:`MjBatch` (``stepping="threads"``) or an :class:`MjProcessBatch`
+    (``"processes"``; Linux only, elsewhere threads)."""
+    if stepping == "processes" and sys.platform == "linux":
+        return MjProcessBatch(model, n, bodies, threads)
+    if stepping not in ("threads", "processes"):
+        raise ValueError(f"stepping must be threads or processes, got {stepping!r}")
+    return MjBatch(model, n, bodies, threads)
 
 
 class MjBatch:
@@ -63,11 +77,18 @@ class MjBatch:
         self.qvel[i] = qvel
         self._xpos_all[i] = xpos
 
-    def _step_chunk(self, lo: int, hi: int, ctrl: np.ndarray, nstep: int) -> None:
+    def _step_chunk(self, lo: int, hi: int, ctrl: np.ndarray, nstep: int,
+                    active: np.ndarray | None, qvel_in: np.ndarray | None) -> None:
         mj_step, m, datas, views = self._mujoco.mj_step, self.model, self.datas, self._views
+        mj_forward = self._mujoco.mj_forward
         qpos_out, qvel_out, xpos_out = self.qpos, self.qvel, self._xpos_all
         for i in range(lo, hi):
+            if active is not None and not active[i]:
+                continue
             d = datas[i]
+            if qvel_in is not None:
+                d.qvel = qvel_in[i]
+                mj_forward(m, d)  # as gymnasium's set_state (it also saves the warm start)
             d.ctrl = ctrl[i]
             mj_step(m, d, nstep)
             qpos, qvel, xpos = views[i]
@@ -75,21 +96,28 @@ class MjBatch:
             qvel_out[i] = qvel
             xpos_out[i] = xpos
 
-    def step(self, ctrl: np.ndarray, nstep: int) -> None:
-        """Set every slot's controls to ``ctrl[i]`` and call ``mj_step(model, data, nstep)``.
+    def step(self, ctrl: np.ndarray, nstep: int, *, active: np.ndarray | None = None,
+             qvel: np.ndarray | None = None) -> None:
+        """Set every slot's controls to ``ctrl[i]`` and call ``mj_step(model, data, nstep)``;
+        slots where `active` is False are left as they are. With `qvel`, each slot's velocities
+        are first set to ``qvel[i]`` and ``mj_forward`` is called, as gymnasium's ``set_state``
+        does (the constraint solver's warm start comes from that forward pass, so skipping it
+        changes the next step in the last bits whenever contacts are active).
 
         (gymnasium's MuJoCo environments then call ``mj_rnePostConstraint``, which only fills
         derived accelerations and forces - ``cacc``, ``cfrc_int``, ``cfrc_ext`` - that nothing
         here reads; it is skipped.)
         """
         ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
+        if qvel is not None:
+            qvel = np.ascontiguousarray(qvel, dtype=np.float64)
         if self._pool is None:
             for lo, hi in self._chunks:
-                self._step_chunk(lo, hi, ctrl, nstep)
+                self._step_chunk(lo, hi, ctrl, nstep, active, qvel)
             return
-        futures = [self._pool.submit(self._step_chunk, lo, hi, ctrl, nstep)
+        futures = [self._pool.submit(self._step_chunk, lo, hi, ctrl, nstep, active, qvel)
                    for lo, hi in self._chunks[1:]]
-        self._step_chunk(*self._chunks[0], ctrl, nstep)  # the calling thread takes one chunk
+        self._step_chunk(*self._chunks[0], ctrl, nstep, active, qvel)  # this thread takes one
         for f in futures:
             f.result()
 
@@ -109,3 +137,134 @@ class MjBatch:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+class MjProcessBatch(MjBatch):
+    """:class:`MjBatch` with its slots split between this process and forked worker processes
+    (Linux), so that stepping never waits for Python's lock: this process steps the first block
+    while each worker steps its own. The state arrays live in shared memory; a step costs one
+    byte written to and one read from a pipe per worker. The episodes are the same as
+    :class:`MjBatch`'s (each slot keeps its own ``MjData``, in the process that steps it).
+    """
+
+    def __init__(self, model: Any, n: int, bodies: tuple[int, ...], processes: int = 0) -> None:
+        import multiprocessing as mp
+
+        super().__init__(model, n, bodies, threads=1)  # no thread pool; chunks are set below
+        count = default_threads() if processes <= 0 else int(processes)
+        bounds = np.linspace(0, self.n, min(count, max(self.n, 1)) + 1).astype(int)
+        self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        self.threads = len(self._chunks)
+
+        def shared(shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
+            size = int(np.prod(shape)) * np.dtype(dtype).itemsize
+            return np.frombuffer(mp.RawArray("b", max(size, 1)), dtype=dtype,
+                                 count=int(np.prod(shape))).reshape(shape)
+
+        self.qpos = shared(self.qpos.shape)
+        self.qvel = shared(self.qvel.shape)
+        self._xpos_all = shared(self._xpos_all.shape)
+        self._ctrl = shared((self.n, model.nu))
+        self._qvel_in = shared((self.n, model.nv))
+        self._reset_qpos = shared((self.n, model.nq))
+        self._reset_qvel = shared((self.n, model.nv))
+        self._mask = shared((self.n,), np.uint8)  # active slots (step) or slots to reset
+        self._flags = shared((3,), np.int64)  # nstep, mask used, qvel used
+        self._workers: list[tuple[Any, int, int]] = []
+        ctx = mp.get_context("fork")
+        for lo, hi in self._chunks[1:]:
+            cmd_r, cmd_w = os.pipe()
+            done_r, done_w = os.pipe()
+            proc = ctx.Process(target=self._serve, args=(lo, hi, cmd_r, done_w), daemon=True)
+            proc.start()
+            os.close(cmd_r)
+            os.close(done_w)
+            self._workers.append((proc, cmd_w, done_r))
+
+    # -- in a worker ---------------------------------------------------------------------------
+    def _serve(self, lo: int, hi: int, cmd_r: int, done_w: int) -> None:
+        while True:
+            command = os.read(cmd_r, 1)
+            if command in (b"", b"q"):
+                return
+            try:
+                self._run_chunk(command, lo, hi)
+                os.write(done_w, b"k")
+            except BaseException:  # reported to the parent, which raises
+                message = traceback.format_exc().encode()[-4000:]
+                os.write(done_w, b"e" + len(message).to_bytes(4, "little") + message)
+
+    def _run_chunk(self, command: bytes, lo: int, hi: int) -> None:
+        nstep, use_mask, use_qvel = (int(x) for x in self._flags)
+        if command == b"s":
+            self._step_chunk(lo, hi, self._ctrl, nstep, self._mask if use_mask else None,
+                             self._qvel_in if use_qvel else None)
+        else:
+            self._reset_chunk(lo, hi)
+
+    def _reset_chunk(self, lo: int, hi: int) -> None:
+        mj = self._mujoco
+        for i in range(lo, hi):
+            if not self._mask[i]:
+                continue
+            d = self.datas[i]
+            mj.mj_resetData(self.model, d)
+            d.qpos[:] = self._reset_qpos[i]
+            d.qvel[:] = self._reset_qvel[i]
+            mj.mj_forward(self.model, d)
+            self._gather(i)
+
+    # -- in this process -----------------------------------------------------------------------
+    def _broadcast(self, command: bytes) -> None:
+        for _, cmd_w, _ in self._workers:
+            os.write(cmd_w, command)
+        self._run_chunk(command, *self._chunks[0])
+        for proc, _, done_r in self._workers:
+            answer = os.read(done_r, 1)
+            if answer == b"k":
+                continue
+            if answer == b"e":
+                size = int.from_bytes(os.read(done_r, 4), "little")
+                raise RuntimeError("a MuJoCo stepping process failed:\n"
+                                   + os.read(done_r, size).decode(errors="replace"))
+            raise RuntimeError(f"a MuJoCo stepping process (pid {proc.pid}) died "
+                               f"(exit code {proc.exitcode})")
+
+    def step(self, ctrl: np.ndarray, nstep: int, *, active: np.ndarray | None = None,
+             qvel: np.ndarray | None = None) -> None:
+        """As :meth:`MjBatch.step`."""
+        self._ctrl[:] = ctrl
+        self._flags[:] = (nstep, active is not None, qvel is not None)
+        if active is not None:
+            self._mask[:] = active
+        if qvel is not None:
+            self._qvel_in[:] = qvel
+        self._broadcast(b"s")
+
+    def reset(self, slots: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        """As :meth:`MjBatch.reset`."""
+        slots = np.asarray(slots, dtype=np.int64)
+        self._mask[:] = 0
+        self._mask[slots] = 1
+        self._reset_qpos[slots] = qpos
+        self._reset_qvel[slots] = qvel
+        self._broadcast(b"r")
+
+    def close(self) -> None:
+        for proc, cmd_w, done_r in self._workers:
+            try:
+                os.write(cmd_w, b"q")
+            except OSError:
+                pass
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.kill()
+            os.close(cmd_w)
+            os.close(done_r)
+        self._workers = []
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass

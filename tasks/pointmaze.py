@@ -61,6 +61,8 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import (
@@ -251,6 +253,108 @@ class MazeTaskEnv(gym.Env):
         self.env.close()
 
 
+class MazeVectorEnv(VectorEnv):
+    """All tasks' balls of one maze in one vector env: a
+    :class:`~mtirl_tasks._mujoco_batch.MjBatch` of the maze's MuJoCo model, stepped on
+    `threads` threads, observations, rewards and infos over all slots at once.
+
+    Slot i behaves exactly as ``MazeTaskEnv(task_ids[i], ...)`` in a
+    :class:`~mtirl.vector.WorkerVectorEnv` (tests/unit/test_pointmaze_batch.py compares them bit
+    for bit): ``reset(seed=s)`` seeds slot i's generator with s + i and draws from it what
+    gymnasium-robotics' reset draws (the goal's noise, discarded as the goal goes back to its
+    cell's centre, then the start's); a step clips the action and the velocities (to +-5, as
+    gymnasium-robotics' ``PointEnv`` does before it steps), sets the controls and calls
+    ``mj_step``; a finished slot is not stepped until the next reset (it repeats its last
+    observation and info, reward 0, both flags False).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
+
+    def __init__(self, task_ids: np.ndarray, *, suite: str, horizon: int, start_noise: float,
+                 reward_type: str, terminate_on_success: bool, threads: int = 0,
+                 stepping: str = "threads") -> None:
+        from mtirl_tasks._mujoco_batch import make_batch
+
+        self.task_ids = np.asarray(task_ids, dtype=np.int64)
+        self.num_envs = n = len(self.task_ids)
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, n)
+        self.action_space = batch_space(self.single_action_space, n)
+        if reward_type not in ("sparse", "dense"):
+            raise ValueError(f"reward_type must be sparse or dense, got {reward_type!r}")
+        self.horizon, self.reward_type = int(horizon), reward_type
+        self.terminate_on_success = bool(terminate_on_success)
+        self.start_noise = float(start_noise)
+        template = MazeTaskEnv(0, suite, horizon, start_noise, reward_type, terminate_on_success)
+        point, maze = template.env.point_env, template.env.maze
+        self.model, self.frame_skip = point.model, point.frame_skip
+        self._scale = maze.maze_size_scaling
+        self._start_xy = maze.cell_rowcol_to_xy(np.array(LAYOUTS[suite].start))
+        self._init_qpos, self._init_qvel = point.init_qpos.copy(), point.init_qvel.copy()
+        self.batch = make_batch(self.model, n, (), threads, stepping)
+        template.close()
+        layout = LAYOUTS[suite]
+        self._goals = layout.centre(np.array(layout.goals))[self.task_ids]
+        self._rngs = [np.random.default_rng() for _ in range(n)]
+        self._t = 0
+        self._done = np.ones(n, dtype=bool)
+        self._reached = np.zeros(n, dtype=bool)
+        self._obs = np.zeros((n, OBS_DIM), np.float32)
+
+    def _observe(self) -> None:
+        self._obs = np.concatenate([self.batch.qpos, self.batch.qvel], -1).astype(np.float32)
+
+    def _info(self) -> dict[str, Any]:
+        return {"success": self._reached.copy(), "position": self.batch.qpos[:, :2].copy()}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is not None:  # as WorkerVectorEnv: slot i is seeded with seed + i
+            self._rngs = [np.random.default_rng(seed + i) for i in range(n)]
+        r = self.start_noise
+        qpos = np.repeat(self._init_qpos[None], n, 0)
+        for i, rng in enumerate(self._rngs):
+            # gymnasium-robotics' MazeEnv.reset: noise on the goal (x, y), then on the start
+            rng.uniform(low=-r, high=r)
+            rng.uniform(low=-r, high=r)
+            xy = self._start_xy.copy()
+            xy[0] += rng.uniform(low=-r, high=r) * self._scale
+            xy[1] += rng.uniform(low=-r, high=r) * self._scale
+            qpos[i, :2] = xy
+        self.batch.reset(np.arange(n), qpos, np.repeat(self._init_qvel[None], n, 0))
+        self._t = 0
+        self._done[:] = False
+        distance = np.linalg.norm(self.batch.qpos[:, :2] - self._goals, axis=-1)
+        self._reached = distance <= SUCCESS_DISTANCE
+        self._observe()
+        return self._obs.copy(), self._info()
+
+    def step(self, actions):
+        n = self.num_envs
+        running = ~self._done
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(n, 2), -1.0, 1.0)
+        self.batch.step(a, self.frame_skip, active=running,
+                        qvel=np.clip(self.batch.qvel, -5.0, 5.0))
+        self._t += 1
+        distance = np.linalg.norm(self.batch.qpos[:, :2] - self._goals, axis=-1)
+        success = distance <= SUCCESS_DISTANCE
+        if self.reward_type == "dense":
+            reward = np.exp(-distance)
+        else:
+            reward = success.astype(np.float64)
+        reward = np.where(running, reward, 0.0)
+        term = running & success & self.terminate_on_success
+        trunc = running & (self._t >= self.horizon)
+        self._reached |= running & success
+        self._done |= term | trunc
+        self._observe()
+        return self._obs.copy(), reward, term, trunc, self._info()
+
+    def close(self, **kwargs: Any) -> None:
+        self.batch.close()
+
+
 class _Maze2Env(MazeTaskEnv):
     def __init__(self, task: int = 0, **kwargs: Any) -> None:
         super().__init__(task, "maze2", **kwargs)
@@ -295,7 +399,15 @@ class MazeConfig:
         "ignoring the walls)", choices=("sparse", "dense"))
     terminate_on_success: bool = param(True, "end the episode on success (absorbing state after "
                                        "it); false: run to the horizon")
-    workers: int = param(0, "processes stepping the environments (0 = this process)", ge=0)
+    workers: int = param(0, "processes stepping one gymnasium-robotics environment per slot (0 = "
+                         "none: the batched MuJoCo env of this process, the same episodes)", ge=0)
+    threads: int = param(0, "threads (or processes) stepping the batched env's slots (0 = the "
+                         "cores the run may use, at most 2); the episodes do not depend on it",
+                         ge=0)
+    stepping: Literal["threads", "processes"] = param(
+        "processes", "how the batched env's slots are split: threads of this process, or this "
+        "process and forked worker processes (Linux); the episodes do not depend on it",
+        choices=("threads", "processes"))
     value_map_resolution: int = param(4, "V(s, c) lattice points per cell side", ge=1)
     render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
     render_stride: int = param(2, "render every k-th step of an episode (the last step is always "
@@ -339,12 +451,17 @@ class PointMazeSuite(Suite):
 
         return {"mujoco": mujoco.__version__, "gymnasium-robotics": version("gymnasium-robotics")}
 
-    def make_env(self, envs_per_task: int, seed: int) -> WorkerVectorEnv:
+    def make_env(self, envs_per_task: int, seed: int) -> MazeVectorEnv | WorkerVectorEnv:
         task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
         kwargs = self._kwargs()
-        factories = [functools.partial(MazeTaskEnv, int(t), **kwargs) for t in task_ids]
-        env = WorkerVectorEnv(factories, task_ids, workers=min(self.config.workers, len(task_ids)),
-                              preload=[__name__])
+        if self.config.workers == 0:
+            env: MazeVectorEnv | WorkerVectorEnv = MazeVectorEnv(
+                task_ids, **kwargs, threads=self.config.threads, stepping=self.config.stepping)
+        else:
+            factories = [functools.partial(MazeTaskEnv, int(t), **kwargs) for t in task_ids]
+            env = WorkerVectorEnv(factories, task_ids,
+                                  workers=min(self.config.workers, len(task_ids)),
+                                  preload=[__name__])
         env.reset(seed=seed)
         return env
 

@@ -29,7 +29,7 @@ import os
 import sys
 import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -243,8 +243,8 @@ class Reacher2VectorEnv(VectorEnv):
 
     def __init__(self, task_ids: np.ndarray, *, horizon: int, success_radius: float,
                  theta1_range: tuple[float, float], velocity_scale: float,
-                 threads: int = 0) -> None:
-        from mtirl_tasks._mujoco_batch import MjBatch
+                 threads: int = 0, stepping: str = "threads") -> None:
+        from mtirl_tasks._mujoco_batch import make_batch
 
         self.task_ids = np.asarray(task_ids, dtype=np.int64)
         self.num_envs = n = len(self.task_ids)
@@ -260,7 +260,7 @@ class Reacher2VectorEnv(VectorEnv):
         self._weights = (template._reward_dist_weight, template._reward_control_weight)
         tip, target = template._tip_body, template._target_body
         template.close()
-        self.batch = MjBatch(self.model, n, (tip, target), threads)
+        self.batch = make_batch(self.model, n, (tip, target), threads, stepping)
         self._targets = TARGETS[self.task_ids]
         self._rngs = [np.random.default_rng() for _ in range(n)]
         self._t = 0
@@ -377,8 +377,12 @@ class Reacher2Config:
     velocity_scale: float = param(VELOCITY_SCALE, "factor on the joint velocities in the "
                                   "observation (1 = raw rad/s)", gt=0.0)
     render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
-    threads: int = param(0, "threads stepping the MuJoCo slots (0 = the cores this process may "
-                         "use, at most 2); the episodes do not depend on it", ge=0)
+    threads: int = param(0, "threads (or processes) stepping the MuJoCo slots (0 = the cores the "
+                         "run may use, at most 2); the episodes do not depend on it", ge=0)
+    stepping: Literal["threads", "processes"] = param(
+        "processes", "how the slots are split: threads of this process, or this process and forked "
+        "worker processes (Linux; no wait for Python's lock); the episodes do not depend on it",
+        choices=("threads", "processes"))
 
 
 class Reacher2(Suite):
@@ -409,7 +413,7 @@ class Reacher2(Suite):
 
     def make_env(self, envs_per_task: int, seed: int) -> Reacher2VectorEnv:
         env = Reacher2VectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task), **self._kwargs(),
-                                threads=self.config.threads)
+                                threads=self.config.threads, stepping=self.config.stepping)
         env.reset(seed=seed)
         return env
 

@@ -31,18 +31,21 @@ def test_target_fixed_per_task_and_absent_from_observation():
     suite = Reacher2()
     env = suite.make_env(5, seed=0)
     target_body = env.model.body("target").id
+    tip_and_target = env.batch.bodies.index(target_body)
     try:
         assert list(env.task_ids) == [0] * 5 + [1] * 5
         for seed in (1, 2):
             obs, info = env.reset(seed=seed)
             assert obs.shape == (10, 6) and obs.dtype == np.float32
-            for i, data in enumerate(env.batch.datas):
+            xpos = env.batch.body_xpos()
+            for i in range(env.num_envs):
                 task = env.task_ids[i]
+                qpos, qvel = env.batch.qpos[i], env.batch.qvel[i]
                 # the target sits at the task's position
-                np.testing.assert_allclose(data.xpos[target_body, :2], TARGETS[task], atol=1e-9)
-                np.testing.assert_allclose(data.qpos[2:4], TARGETS[task])
+                np.testing.assert_allclose(xpos[i, tip_and_target, :2], TARGETS[task], atol=1e-9)
+                np.testing.assert_allclose(qpos[2:4], TARGETS[task])
                 # the observation is exactly cos q, sin q, qdot of the arm: no target numbers
-                q, qd = data.qpos[:2], data.qvel[:2]
+                q, qd = qpos[:2], qvel[:2]
                 np.testing.assert_allclose(obs[i], np.r_[np.cos(q), np.sin(q), qd], atol=1e-6)
                 assert -3.0 <= q[0] <= 1.3 and q[1] == 0.0 and not qd.any()
         # each task's own environment colours its target as the task
@@ -60,8 +63,8 @@ def test_target_fixed_per_task_and_absent_from_observation():
         # the target stays put while the arm moves
         for _ in range(10):
             _, _, term, trunc, info = env.step(np.ones((10, 2), np.float32))
-        for i, data in enumerate(env.batch.datas):
-            np.testing.assert_allclose(data.qpos[2:4], TARGETS[env.task_ids[i]])
+        for i in range(env.num_envs):
+            np.testing.assert_allclose(env.batch.qpos[i, 2:4], TARGETS[env.task_ids[i]])
         assert not term.any() and not trunc.any()
         assert info["position"].shape == (10, 2) and info["success"].shape == (10,)
     finally:

@@ -57,12 +57,14 @@ def test_same_states_observations_and_rewards_as_gymnasium_reacher_v5() -> None:
         ref.close()
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_bit_identical_to_the_sync_vector_env_it_replaced(threads: int) -> None:
+@pytest.mark.parametrize(("threads", "stepping"),
+                         [(1, "threads"), (2, "threads"), (2, "processes")])
+def test_bit_identical_to_the_sync_vector_env_it_replaced(threads: int, stepping: str) -> None:
     """Starts from reset(seed=s) (slot i seeded with s + i) and from unseeded resets, then whole
-    episodes: observations, rewards, flags and infos equal, with one thread or two."""
+    episodes: observations, rewards, flags and infos equal, with one thread or two, or with a
+    worker process stepping half the slots."""
     ids = np.repeat([0, 1], 12)
-    new = Reacher2VectorEnv(ids, **KW, threads=threads)
+    new = Reacher2VectorEnv(ids, **KW, threads=threads, stepping=stepping)
     old = Reacher2SyncVectorEnv(ids, **KW)
     assert new.batch.threads == threads
     for episode, seed in enumerate((5, None, 11)):

@@ -1,0 +1,140 @@
+"""How the cost of an S-GAIL iteration grows with the number of tasks and with the episodes per
+task: seconds per iteration (collect + update) and peak memory.
+
+    python benchmarks/scaling.py [--iterations 4] [--repeats 3] [--out results/bench]
+
+Each point runs in a fresh process (so that its peak resident memory is its own): the suite and
+S-GAIL with defaults (and ``run.envs_per_task`` where the row says), the demonstrations from the
+cache, `iterations` iterations of collect + update after one warm-up iteration; the point's
+seconds per iteration are the median over its iterations, and the row's the median over
+`repeats` processes. Peak memory is the process's maximum resident set (``ru_maxrss``), torch and
+the simulators' libraries included; the row "import only" gives that baseline. Writes
+``scaling.{json,md}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from common import machine
+
+TASKS = [("grid2", 2), ("grid4", 4), ("maze2", 2), ("maze4", 4), ("mw-reach2", 2), ("mw-mt10", 10)]
+EPISODES = [("grid2", (32, 64, 128, 256)), ("reacher2", (32, 64, 128, 256))]
+
+CHILD = r"""
+import json, resource, statistics, sys, time
+import numpy as np, torch
+from mtirl import registry
+from mtirl.api import AlgorithmContext, available_cores
+from mtirl.demos import get_demos
+from mtirl.rollout import collect
+from mtirl.runner import resolve
+
+suite_name, per_task, iterations = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+if suite_name == "none":
+    print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    raise SystemExit
+overrides = {"run.envs_per_task": str(per_task)} if per_task else {}
+spec = resolve("sgail", suite_name, 0, overrides, iterations=iterations + 1)
+suite = registry.load_suite(suite_name)(spec.suite_config)
+demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+run = spec.run
+torch.set_num_threads(run.threads)
+algo = registry.load_algorithm("sgail")(AlgorithmContext(suite.spec, 0, iterations + 1), spec.algo_config)
+env = suite.make_env(run.envs_per_task, 0)
+task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+gen = torch.Generator().manual_seed(0)
+times, steps = [], 0
+for it in range(iterations + 1):
+    t0 = time.perf_counter()
+    batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                    terminal=run.terminal, deterministic=False, generator=gen, seed=it)
+    torch.set_num_threads(run.update_threads or available_cores())
+    algo.update(demos, batch)
+    torch.set_num_threads(run.threads)
+    if it:
+        times.append(time.perf_counter() - t0)
+        steps += batch.env_steps
+env.close()
+print(json.dumps({"seconds_per_iteration": statistics.median(times),
+                  "env_steps_per_iteration": steps / iterations,
+                  "episodes": int(env.num_envs), "envs_per_task": run.envs_per_task,
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def point(suite: str, per_task: int, iterations: int) -> dict[str, Any]:
+    out = subprocess.run([sys.executable, "-c", CHILD, suite, str(per_task), str(iterations)],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"{suite} ({per_task} per task) failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def row(suite: str, per_task: int, iterations: int, repeats: int) -> dict[str, Any]:
+    pts = [point(suite, per_task, iterations) for _ in range(repeats)]
+    secs = [p["seconds_per_iteration"] for p in pts]
+    r = {"suite": suite, "envs_per_task": pts[0].get("envs_per_task"),
+         "episodes": pts[0].get("episodes"),
+         "env_steps_per_iteration": pts[0].get("env_steps_per_iteration"),
+         "seconds_per_iteration": {"median": statistics.median(secs), "min": min(secs),
+                                   "max": max(secs)},
+         "peak_mb": max(p["peak_mb"] for p in pts)}
+    print(r, flush=True)
+    return r
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=Path("results/bench"))
+    args = parser.parse_args()
+    baseline = point("none", 0, 0)["peak_mb"]
+    by_tasks = [dict(row(s, 0, args.iterations, args.repeats), tasks=n) for s, n in TASKS]
+    by_episodes = [row(s, k, args.iterations, args.repeats) for s, ks in EPISODES for k in ks]
+    result = {"machine": machine(), "command": f"python benchmarks/scaling.py --iterations "
+              f"{args.iterations} --repeats {args.repeats}", "import_only_peak_mb": baseline,
+              "by_tasks": by_tasks, "by_episodes": by_episodes}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "scaling.json").write_text(json.dumps(result, indent=2) + "\n")
+
+    def secs(r: dict[str, Any]) -> str:
+        s = r["seconds_per_iteration"]
+        return f"{s['median']:.3f} ({s['min']:.3f}-{s['max']:.3f})"
+
+    md = ["# Scaling: an S-GAIL iteration against tasks and episodes", "",
+          f"Command: `{result['command']}`. {result['machine']['cpus']} CPUs, run defaults "
+          "(1 torch thread). Seconds per iteration of collect + update, median (min-max) over "
+          f"{args.repeats} processes; peak memory: the largest resident set of those processes "
+          f"(a process that only imports torch and mtirl's runner peaks at "
+          f"{baseline:.0f} MB).", "",
+          "## Against the number of tasks (each suite's default episodes per task)", "",
+          "| suite | tasks | episodes per task | episodes | env steps per iteration | "
+          "s per iteration | s per 1k env steps | peak memory (MB) |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in by_tasks:
+        md.append(f"| {r['suite']} | {r['tasks']} | {r['envs_per_task']} | {r['episodes']} | "
+                  f"{r['env_steps_per_iteration']:,.0f} | {secs(r)} | "
+                  f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
+                  f"| {r['peak_mb']:.0f} |")
+    md += ["", "## Against the episodes per task", "",
+           "| suite | episodes per task | env steps per iteration | s per iteration | "
+           "s per 1k env steps | peak memory (MB) |", "|---|---:|---:|---:|---:|---:|"]
+    for r in by_episodes:
+        md.append(f"| {r['suite']} | {r['envs_per_task']} | {r['env_steps_per_iteration']:,.0f} | "
+                  f"{secs(r)} | "
+                  f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
+                  f"| {r['peak_mb']:.0f} |")
+    (args.out / "scaling.md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()
