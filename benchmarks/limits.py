@@ -46,8 +46,8 @@ from mtirl.demos import get_demos
 from mtirl.rollout import collect
 from mtirl.runner import resolve
 
-SUITES = ("grid2", "reacher2", "reacher2+suite.stepping=processes", "maze2",
-          "maze2+suite.stepping=processes", "maze4", "mw-reach2", "mw-push2", "mw-mt10")
+SUITES = ("grid2", "reacher2", "reacher2+suite.stepping=threads", "maze2",
+          "maze2+suite.stepping=threads", "maze4", "mw-reach2", "mw-push2", "mw-mt10")
 """Rows: a suite, optionally with ``+key=value`` overrides."""
 MUJOCO = {"reacher2", "maze2", "maze4", "mw-reach2", "mw-push2", "mw-mt10"}
 
@@ -233,7 +233,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--iterations", type=int, default=5)
     parser.add_argument("--suites", default=",".join(SUITES))
-    parser.add_argument("--slots", type=int, default=64, help="bare mj_step copies per task")
+    parser.add_argument("--slots", type=int, default=32, help="bare mj_step copies per task")
     parser.add_argument("--bare-steps", type=int, default=100)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     parser.add_argument("--markdown-only", action="store_true",
@@ -269,7 +269,7 @@ def main() -> None:
         loops = [loop_rates(name, args.iterations) for _ in range(args.repeats)]
         for key in ("collection", "training", "update_share", "update_ms_per_iteration"):
             row[key] = spread([x[key] for x in loops])
-        if name in ("grid2", "reacher2", "reacher2+suite.stepping=processes"):
+        if name in ("grid2", "reacher2"):
             fast = [loop_rates(name, args.iterations, {"run.update_threads": "0"})
                     for _ in range(args.repeats)]
             for key in ("training", "update_ms_per_iteration"):

@@ -31,7 +31,6 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 
 from mtirl.api import Algorithm, Policy, Suite
 from mtirl.rollout import collect
@@ -125,6 +124,8 @@ def _evaluate_contexts(suite: Suite, policy: Policy, context_fn, env, all_env, a
 def _optimum(score: np.ndarray) -> float:
     if score.shape[1] == 0:
         return 0.0
+    from scipy.optimize import linear_sum_assignment  # (0.5-1 s to import: only when codes are matched)
+
     rows, cols = linear_sum_assignment(score, maximize=True)
     return float(score[rows, cols].sum())
 

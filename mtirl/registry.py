@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ast
 import difflib
+import functools
 import importlib.metadata as md
 import importlib.util
 import traceback
@@ -54,7 +55,16 @@ def _entry_points(group: str) -> list[md.EntryPoint]:
 
 def _dist_name(ep: md.EntryPoint) -> str:
     dist = getattr(ep, "dist", None)
-    return dist.name if dist is not None else "?"
+    if dist is None:
+        return "?"
+    # (reading the name parses the distribution's METADATA file: once per distribution)
+    key = str(getattr(dist, "_path", id(dist)))
+    if key not in _DIST_NAMES:
+        _DIST_NAMES[key] = dist.name
+    return _DIST_NAMES[key]
+
+
+_DIST_NAMES: dict[str, str] = {}
 
 
 def entries(kind: str) -> dict[str, Entry]:
@@ -166,15 +176,21 @@ def describe_all() -> list[Status]:
     return out
 
 
+@functools.cache
+def _module_tree(path: str) -> ast.Module | None:
+    """The parsed source of one module file (several plugins often share a file)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return ast.parse(f.read())
+    except (OSError, SyntaxError, UnicodeDecodeError):
+        return None
+
+
 def _static_doc(path: str | None, name: str) -> str:
     """First docstring line of class (or function) `name` defined at the top of the module at
     `path`; empty when it cannot be read that way (an alias, a compiled module)."""
-    if not path or not path.endswith(".py"):
-        return ""
-    try:
-        with open(path, encoding="utf-8") as f:
-            tree = ast.parse(f.read())
-    except (OSError, SyntaxError, UnicodeDecodeError):
+    tree = _module_tree(path) if path and path.endswith(".py") else None
+    if tree is None:
         return ""
     for node in tree.body:
         if isinstance(node, (ast.ClassDef, ast.FunctionDef)) and node.name == name:

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
-from mtirl_plugins.sgail import SGAIL
 
+from mtirl import registry
 from mtirl.api import CORES_ENV, available_cores
 from mtirl.runner import execute, resolve
 
@@ -26,13 +26,14 @@ def test_available_cores_follows_the_cap(monkeypatch) -> None:
 
 def test_update_runs_on_update_threads_and_the_rest_on_threads(tmp_path: Path, monkeypatch) -> None:
     seen: list[int] = []
-    update = SGAIL.update
+    sgail = registry.load_algorithm("sgail")  # (the class the runner will build)
+    update = sgail.update
 
     def spy(self, expert, generated):
         seen.append(torch.get_num_threads())
         return update(self, expert, generated)
 
-    monkeypatch.setattr(SGAIL, "update", spy)
+    monkeypatch.setattr(sgail, "update", spy)
     before = torch.get_num_threads()
     try:
         for update_threads, want in (("2", 2), ("1", 1)):
