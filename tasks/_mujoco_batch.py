@@ -1,14 +1,14 @@
 """Many copies of one MuJoCo model stepped together: a pool of ``MjData``, one per slot, split
-over threads.
+over threads (:class:`MjBatch`) or between this process and forked ones (:class:`MjProcessBatch`).
 
-MuJoCo's Python bindings release the GIL inside ``mj_step``, so two threads step two halves of
-the slots at once. Each slot keeps its own ``MjData`` from one step to the next, warm start of
-the constraint solver included, so a slot's trajectory is bit for bit what a single gymnasium
-environment computes with the same calls (``mujoco.rollout`` restarts every rollout from a
-state vector, which drops the warm start and the positions of the integrator's last stage that
-gymnasium's Reacher reads its reward from). The only Python per slot is the call itself and the
-copy of a few numbers into shared arrays; observations, rewards and infos are then array
-operations over all slots.
+Each slot keeps its own ``MjData`` from one step to the next, warm start of the constraint
+solver included, so a slot's trajectory is bit for bit what a single gymnasium environment
+computes with the same calls (``mujoco.rollout`` restarts every rollout from a state vector,
+which drops the warm start and the positions of the integrator's last stage that gymnasium's
+Reacher reads its reward from). The only Python per slot is the ``mj_step`` call and the copy of
+a few numbers into shared arrays; observations, rewards and infos are then array operations
+over all slots. MuJoCo's bindings release Python's lock inside ``mj_step``, so two threads do
+step at once, but each call's Python around it waits for the lock; forked processes do not.
 """
 
 from __future__ import annotations
