@@ -6,12 +6,18 @@ import os
 import platform
 import statistics
 import tempfile
+import time
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
+from mtirl import registry
+from mtirl.api import AlgorithmContext, available_cores
+from mtirl.demos import get_demos
+from mtirl.rollout import collect
 from mtirl.runner import execute, resolve
 
 
@@ -23,6 +29,48 @@ def machine() -> dict[str, Any]:
 def spread(rates: list[float]) -> dict[str, float]:
     return {"median": statistics.median(rates), "min": min(rates), "max": max(rates),
             "repeats": len(rates)}
+
+
+def split_variant(text: str) -> tuple[str, dict[str, str]]:
+    """``name+key=value+...`` (an algorithm or suite with overrides) -> (name, overrides)."""
+    name, *sets = text.split("+")
+    return name, dict(x.split("=", 1) for x in sets)
+
+
+def sgail_iterations(case: str, iterations: int,
+                     overrides: Mapping[str, str] | None = None) -> list[dict[str, float]]:
+    """S-GAIL's collect + update loop on the suite `case` (a suite name with optional
+    ``+key=value`` overrides), the run's settings (``run.threads`` while collecting,
+    ``run.update_threads`` in the update, as the runner does) but no evaluators and no sinks;
+    per iteration its ``collect_s``, ``update_s``, ``env_steps`` and ``episodes``. Demonstrations come from
+    the cache (generated first if absent, outside the timing)."""
+    name, sets = split_variant(case)
+    spec = resolve("sgail", name, 0, sets | dict(overrides or {}), iterations=iterations)
+    suite = registry.load_suite(name)(spec.suite_config)
+    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    run = spec.run
+    update_threads = run.update_threads or available_cores()
+    torch.set_num_threads(run.threads)
+    algo = registry.load_algorithm("sgail")(
+        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
+    env = suite.make_env(run.envs_per_task, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    gen = torch.Generator().manual_seed(0)
+    rows = []
+    try:
+        for it in range(iterations):
+            t0 = time.perf_counter()
+            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                            terminal=run.terminal, deterministic=False, generator=gen, seed=it)
+            t1 = time.perf_counter()
+            torch.set_num_threads(update_threads)
+            algo.update(demos, batch)
+            torch.set_num_threads(run.threads)
+            rows.append({"collect_s": t1 - t0, "update_s": time.perf_counter() - t1,
+                         "env_steps": batch.env_steps, "episodes": batch.n_episodes})
+    finally:
+        env.close()
+    return rows
 
 
 def repeat(fn: Callable[[], float], repeats: int) -> dict[str, float]:

@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, spread
+from common import machine, sgail_iterations, split_variant, spread
 
 from mtirl import registry
-from mtirl.api import AlgorithmContext, available_cores
+from mtirl.api import AlgorithmContext
 from mtirl.demos import get_demos
 from mtirl.rollout import collect
 from mtirl.runner import resolve
@@ -113,9 +113,8 @@ def bare_rate_two_cores(suite_name: str, slots: int, steps: int) -> float:
 # -- the suite's environment, collection, training -------------------------------------------------
 def _setup(case: str, iterations: int, overrides: dict[str, str] | None = None):
     """`case` is a suite name with optional ``+key=value`` overrides."""
-    suite_name, *sets = case.split("+")
-    overrides = dict(x.split("=", 1) for x in sets) | dict(overrides or {})
-    spec = resolve("sgail", suite_name, 0, overrides, iterations=iterations)
+    suite_name, sets = split_variant(case)
+    spec = resolve("sgail", suite_name, 0, sets | dict(overrides or {}), iterations=iterations)
     suite = registry.load_suite(suite_name)(spec.suite_config)
     return spec, suite
 
@@ -147,31 +146,9 @@ def env_rate(suite_name: str) -> float:
 def loop_rates(suite_name: str, iterations: int,
                overrides: dict[str, str] | None = None) -> dict[str, float]:
     """Collection and collect + update throughput of S-GAIL with the run's thread settings."""
-    spec, suite = _setup(suite_name, iterations, overrides)
-    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
-    run = spec.run
-    update_threads = run.update_threads or available_cores()
-    torch.set_num_threads(run.threads)
-    algo = registry.load_algorithm("sgail")(
-        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
-    env = suite.make_env(run.envs_per_task, 0)
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    gen = torch.Generator().manual_seed(0)
-    steps, collect_s, update_s = 0, 0.0, 0.0
-    try:
-        for it in range(iterations):
-            t0 = time.perf_counter()
-            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                            terminal=run.terminal, deterministic=False, generator=gen, seed=it)
-            t1 = time.perf_counter()
-            torch.set_num_threads(update_threads)
-            algo.update(demos, batch)
-            torch.set_num_threads(run.threads)
-            update_s += time.perf_counter() - t1
-            collect_s += t1 - t0
-            steps += batch.env_steps
-    finally:
-        env.close()
+    rows = sgail_iterations(suite_name, iterations, overrides)
+    steps = sum(r["env_steps"] for r in rows)
+    collect_s, update_s = sum(r["collect_s"] for r in rows), sum(r["update_s"] for r in rows)
     return {"collection": steps / collect_s, "training": steps / (collect_s + update_s),
             "update_share": update_s / (collect_s + update_s),
             "update_ms_per_iteration": 1000 * update_s / iterations}

@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from common import machine
+from common import machine, split_variant
 from mtirl_tasks.grid2 import Grid2
 from mtirl_tasks.reacher2 import Reacher2
 
@@ -100,9 +100,8 @@ def _held(points: list[dict[str, Any]], ok) -> tuple[dict | None, dict | None]:
 
 def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[str, Any]:
     """`variant` is an algorithm name, optionally with ``+key=value`` overrides."""
-    algo, *sets = variant.split("+")
-    overrides = {"run.iterations": str(case["iterations"])} | dict(x.split("=", 1) for x in sets)
-    spec = resolve(algo, case["suite"], seed, overrides)
+    algo, sets = split_variant(variant)
+    spec = resolve(algo, case["suite"], seed, {"run.iterations": str(case["iterations"])} | sets)
     out = out / variant.replace("+", "_").replace("=", "-")
     summary = execute(spec, out)
     folder = Path(summary["run_dir"])
@@ -122,7 +121,7 @@ def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[
     best = max(p[f"eval/{case['task']}/success"] for p in points)
     print(f"mtirl {variant} on {case['suite']} seed {seed}: task held {cut(one[1])}, "
           f"both held {cut(both[1])}", flush=True)
-    label = algo + "".join(f" [{x}]" for x in sets)
+    label = algo + "".join(f" [{k}={v}]" for k, v in sets.items())
     return {"side": "mtirl", "algo": label, "seed": seed, "first": cut(one[0]), "held": cut(one[1]),
             "first_all_tasks": cut(both[0]), "held_all_tasks": cut(both[1]),
             "best_success": best, "env_steps": summary["env_steps"],

@@ -16,62 +16,42 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-from common import machine
+from common import machine, spread
 
 TASKS = [("grid2", 2), ("grid4", 4), ("maze2", 2), ("maze4", 4), ("mw-reach2", 2), ("mw-mt10", 10)]
 EPISODES = [("grid2", (32, 64, 128, 256)), ("reacher2", (32, 64, 128, 256))]
 
 CHILD = r"""
-import json, resource, statistics, sys, time
-import numpy as np, torch
-from mtirl import registry
-from mtirl.api import AlgorithmContext, available_cores
-from mtirl.demos import get_demos
-from mtirl.rollout import collect
+import json, resource, statistics, sys
+sys.path.insert(0, sys.argv[4])  # benchmarks/, for common
+if sys.argv[1] == "none":
+    import mtirl.runner, torch  # the baseline: what every point imports before its suite
+    print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+    raise SystemExit
+from common import sgail_iterations
 from mtirl.runner import resolve
 
 suite_name, per_task, iterations = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-if suite_name == "none":
-    print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
-    raise SystemExit
 overrides = {"run.envs_per_task": str(per_task)} if per_task else {}
-spec = resolve("sgail", suite_name, 0, overrides, iterations=iterations + 1)
-suite = registry.load_suite(suite_name)(spec.suite_config)
-demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
-run = spec.run
-torch.set_num_threads(run.threads)
-algo = registry.load_algorithm("sgail")(AlgorithmContext(suite.spec, 0, iterations + 1), spec.algo_config)
-env = suite.make_env(run.envs_per_task, 0)
-task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-gen = torch.Generator().manual_seed(0)
-times, steps = [], 0
-for it in range(iterations + 1):
-    t0 = time.perf_counter()
-    batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                    terminal=run.terminal, deterministic=False, generator=gen, seed=it)
-    torch.set_num_threads(run.update_threads or available_cores())
-    algo.update(demos, batch)
-    torch.set_num_threads(run.threads)
-    if it:
-        times.append(time.perf_counter() - t0)
-        steps += batch.env_steps
-env.close()
-print(json.dumps({"seconds_per_iteration": statistics.median(times),
-                  "env_steps_per_iteration": steps / iterations,
-                  "episodes": int(env.num_envs), "envs_per_task": run.envs_per_task,
+rows = sgail_iterations(suite_name, iterations + 1, overrides)[1:]  # the first is a warm-up
+run = resolve("sgail", suite_name, 0, overrides).run
+print(json.dumps({"seconds_per_iteration": statistics.median(r["collect_s"] + r["update_s"]
+                                                             for r in rows),
+                  "env_steps_per_iteration": sum(r["env_steps"] for r in rows) / iterations,
+                  "envs_per_task": run.envs_per_task,
+                  "episodes": rows[0]["episodes"],
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
 def point(suite: str, per_task: int, iterations: int) -> dict[str, Any]:
-    out = subprocess.run([sys.executable, "-c", CHILD, suite, str(per_task), str(iterations)],
-                         capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-c", CHILD, suite, str(per_task), str(iterations),
+                          str(Path(__file__).resolve().parent)], capture_output=True, text=True)
     if out.returncode != 0:
         raise RuntimeError(f"{suite} ({per_task} per task) failed:\n{out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -79,12 +59,10 @@ def point(suite: str, per_task: int, iterations: int) -> dict[str, Any]:
 
 def row(suite: str, per_task: int, iterations: int, repeats: int) -> dict[str, Any]:
     pts = [point(suite, per_task, iterations) for _ in range(repeats)]
-    secs = [p["seconds_per_iteration"] for p in pts]
     r = {"suite": suite, "envs_per_task": pts[0].get("envs_per_task"),
          "episodes": pts[0].get("episodes"),
          "env_steps_per_iteration": pts[0].get("env_steps_per_iteration"),
-         "seconds_per_iteration": {"median": statistics.median(secs), "min": min(secs),
-                                   "max": max(secs)},
+         "seconds_per_iteration": spread([p["seconds_per_iteration"] for p in pts]),
          "peak_mb": max(p["peak_mb"] for p in pts)}
     print(r, flush=True)
     return r

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -23,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common import machine
+from common import machine, spread
 
 MTIRL = str(Path(sys.executable).with_name("mtirl"))
 COMMANDS = [["--help"], ["list"], ["list", "--check"], ["describe", "sgail"],
@@ -48,11 +47,6 @@ def run_once(iterations: int | None) -> dict[str, float]:
                 "outside_training": process - summary["wall_time"]}
     finally:
         shutil.rmtree(out, ignore_errors=True)
-
-
-def spread(values: list[float]) -> dict[str, float]:
-    return {"median": statistics.median(values), "min": min(values), "max": max(values),
-            "repeats": len(values)}
 
 
 def main() -> None:

@@ -23,13 +23,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
-from common import machine, spread
+from common import machine, sgail_iterations, spread
 
 from mtirl import registry
-from mtirl.api import AlgorithmContext
-from mtirl.demos import get_demos
-from mtirl.rollout import collect
 from mtirl.runner import resolve
 
 
@@ -61,26 +57,8 @@ def raw_rate(suite_name: str, workers: int, steps: int, slots: int) -> float:
 def training_rate(suite_name: str, workers: int, iterations: int) -> float:
     """Environment steps per second of S-GAIL's collect + update (the runner's loop without its
     evaluators and sinks), on a suite built with `workers` worker processes."""
-    spec = resolve("sgail", suite_name, 0, {"suite.workers": str(workers)}, iterations=iterations)
-    suite = registry.load_suite(suite_name)(spec.suite_config)
-    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
-    torch.set_num_threads(1)
-    algo = registry.load_algorithm("sgail")(
-        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
-    env = suite.make_env(spec.run.envs_per_task, 0)
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    gen = torch.Generator().manual_seed(0)
-    steps, start = 0, time.perf_counter()
-    try:
-        for it in range(iterations):
-            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                            terminal=spec.run.terminal, deterministic=False, generator=gen,
-                            seed=it)
-            algo.update(demos, batch)
-            steps += batch.env_steps
-        return steps / (time.perf_counter() - start)
-    finally:
-        env.close()
+    rows = sgail_iterations(suite_name, iterations, {"suite.workers": str(workers)})
+    return sum(r["env_steps"] for r in rows) / sum(r["collect_s"] + r["update_s"] for r in rows)
 
 
 def main(suites: str = "", name: str = "", slots: int = 0) -> None:

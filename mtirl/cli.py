@@ -53,13 +53,9 @@ def list_plugins(
         "kind", "name", "from", "description")
     table = Table(*columns)
     for s in statuses:
-        if check:
-            table.add_row(s.entry.kind, s.entry.name, s.entry.distribution,
-                          "[green]ok[/]" if s.ok else "[red]broken[/]",
-                          s.doc if s.ok else f"[red]{escape(s.error)}[/]")
-        else:
-            table.add_row(s.entry.kind, s.entry.name, s.entry.distribution,
-                          s.doc if s.ok else f"[red]{escape(s.error)}[/]")
+        status = ["[green]ok[/]" if s.ok else "[red]broken[/]"] if check else []
+        table.add_row(s.entry.kind, s.entry.name, s.entry.distribution, *status,
+                      s.doc if s.ok else f"[red]{escape(s.error)}[/]")
     console.print(table)
     if not check:
         console.print("(read without importing the plugins; `mtirl list --check` imports each "

@@ -527,7 +527,10 @@ def _share_cores(cores: str) -> None:
 
 
 def default_jobs() -> int:
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    """One job per core the process may use (:func:`mtirl.api.available_cores`)."""
+    from mtirl.api import available_cores
+
+    return available_cores()
 
 
 @contextlib.contextmanager

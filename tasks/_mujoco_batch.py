@@ -19,7 +19,39 @@ import traceback
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+
+class MujocoVectorEnv(VectorEnv):
+    """What the suites' batched MuJoCo vector envs share: gymnasium's vector API with
+    ``autoreset_mode`` DISABLED, ``task_ids``, unbounded float32 observations and actions in
+    [-1, 1], and one random generator per slot, seeded as gymnasium's ``SyncVectorEnv`` (and
+    :class:`~mtirl.vector.WorkerVectorEnv`) seed theirs: ``reset(seed=s)`` gives slot i the seed
+    s + i, ``reset(seed=None)`` lets every slot continue its own stream."""
+
+    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
+
+    def __init__(self, task_ids: np.ndarray, obs_dim: int, action_dim: int) -> None:
+        self.task_ids = np.asarray(task_ids, dtype=np.int64)
+        self.num_envs = len(self.task_ids)
+        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (action_dim,), np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._rngs = [np.random.default_rng() for _ in range(self.num_envs)]
+
+    def _seed_slots(self, seed: int | None) -> None:
+        if seed is not None:
+            self._rngs = [np.random.default_rng(seed + i) for i in range(self.num_envs)]
+
+
+def _split(n: int, count: int) -> list[tuple[int, int]]:
+    """`n` slots split into at most `count` contiguous, non-empty blocks."""
+    bounds = np.linspace(0, n, min(count, max(n, 1)) + 1).astype(int)
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
 
 def default_threads() -> int:
@@ -62,8 +94,7 @@ class MjBatch:
         # than the copy)
         self._views = [(d.qpos, d.qvel, d.xpos) for d in self.datas]
         self.threads = default_threads() if threads <= 0 else int(threads)
-        bounds = np.linspace(0, self.n, min(self.threads, max(self.n, 1)) + 1).astype(int)
-        self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        self._chunks = _split(self.n, self.threads)
         self._pool = (ThreadPoolExecutor(len(self._chunks) - 1, thread_name_prefix="mtirl-mj")
                       if len(self._chunks) > 1 else None)
 
@@ -124,14 +155,16 @@ class MjBatch:
     def reset(self, slots: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """What gymnasium's ``MujocoEnv.reset`` does for the given slots: ``mj_resetData``, then
         ``set_state(qpos[k], qvel[k])`` (which ends with ``mj_forward``)."""
-        mj = self._mujoco
         for k, i in enumerate(np.asarray(slots, dtype=np.int64)):
-            d = self.datas[i]
-            mj.mj_resetData(self.model, d)
-            d.qpos[:] = qpos[k]
-            d.qvel[:] = qvel[k]
-            mj.mj_forward(self.model, d)
-            self._gather(int(i))
+            self._reset_slot(int(i), qpos[k], qvel[k])
+
+    def _reset_slot(self, i: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
+        mj, d = self._mujoco, self.datas[i]
+        mj.mj_resetData(self.model, d)
+        d.qpos[:] = qpos
+        d.qvel[:] = qvel
+        mj.mj_forward(self.model, d)
+        self._gather(i)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -151,9 +184,7 @@ class MjProcessBatch(MjBatch):
         import multiprocessing as mp
 
         super().__init__(model, n, bodies, threads=1)  # no thread pool; chunks are set below
-        count = default_threads() if processes <= 0 else int(processes)
-        bounds = np.linspace(0, self.n, min(count, max(self.n, 1)) + 1).astype(int)
-        self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        self._chunks = _split(self.n, default_threads() if processes <= 0 else int(processes))
         self.threads = len(self._chunks)
 
         def shared(shape: tuple[int, ...], dtype: Any = np.float64) -> np.ndarray:
@@ -203,16 +234,9 @@ class MjProcessBatch(MjBatch):
             self._reset_chunk(lo, hi)
 
     def _reset_chunk(self, lo: int, hi: int) -> None:
-        mj = self._mujoco
         for i in range(lo, hi):
-            if not self._mask[i]:
-                continue
-            d = self.datas[i]
-            mj.mj_resetData(self.model, d)
-            d.qpos[:] = self._reset_qpos[i]
-            d.qvel[:] = self._reset_qvel[i]
-            mj.mj_forward(self.model, d)
-            self._gather(i)
+            if self._mask[i]:
+                self._reset_slot(i, self._reset_qpos[i], self._reset_qvel[i])
 
     # -- in this process -----------------------------------------------------------------------
     def _broadcast(self, command: bytes) -> None:

@@ -61,8 +61,7 @@ from typing import Any, ClassVar, Literal
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
+from mtirl_tasks._mujoco_batch import MujocoVectorEnv, make_batch
 from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import (
@@ -253,7 +252,7 @@ class MazeTaskEnv(gym.Env):
         self.env.close()
 
 
-class MazeVectorEnv(VectorEnv):
+class MazeVectorEnv(MujocoVectorEnv):
     """All tasks' balls of one maze in one vector env: a
     :class:`~mtirl_tasks._mujoco_batch.MjBatch` of the maze's MuJoCo model, stepped on
     `threads` threads, observations, rewards and infos over all slots at once.
@@ -268,19 +267,11 @@ class MazeVectorEnv(VectorEnv):
     observation and info, reward 0, both flags False).
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
-
     def __init__(self, task_ids: np.ndarray, *, suite: str, horizon: int, start_noise: float,
                  reward_type: str, terminate_on_success: bool, threads: int = 0,
                  stepping: str = "threads") -> None:
-        from mtirl_tasks._mujoco_batch import make_batch
-
-        self.task_ids = np.asarray(task_ids, dtype=np.int64)
-        self.num_envs = n = len(self.task_ids)
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.observation_space = batch_space(self.single_observation_space, n)
-        self.action_space = batch_space(self.single_action_space, n)
+        super().__init__(task_ids, OBS_DIM, 2)
+        n = self.num_envs
         if reward_type not in ("sparse", "dense"):
             raise ValueError(f"reward_type must be sparse or dense, got {reward_type!r}")
         self.horizon, self.reward_type = int(horizon), reward_type
@@ -296,22 +287,23 @@ class MazeVectorEnv(VectorEnv):
         template.close()
         layout = LAYOUTS[suite]
         self._goals = layout.centre(np.array(layout.goals))[self.task_ids]
-        self._rngs = [np.random.default_rng() for _ in range(n)]
         self._t = 0
         self._done = np.ones(n, dtype=bool)
         self._reached = np.zeros(n, dtype=bool)
-        self._obs = np.zeros((n, OBS_DIM), np.float32)
 
-    def _observe(self) -> None:
-        self._obs = np.concatenate([self.batch.qpos, self.batch.qvel], -1).astype(np.float32)
+    def _obs(self) -> np.ndarray:
+        return np.concatenate([self.batch.qpos, self.batch.qvel], -1).astype(np.float32)
 
     def _info(self) -> dict[str, Any]:
         return {"success": self._reached.copy(), "position": self.batch.qpos[:, :2].copy()}
 
+    def _distance(self) -> np.ndarray:
+        """Each ball's distance to its goal, as gymnasium-robotics' reward computes it."""
+        return np.linalg.norm(self.batch.qpos[:, :2] - self._goals, axis=-1)
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
-        if seed is not None:  # as WorkerVectorEnv: slot i is seeded with seed + i
-            self._rngs = [np.random.default_rng(seed + i) for i in range(n)]
+        self._seed_slots(seed)
         r = self.start_noise
         qpos = np.repeat(self._init_qpos[None], n, 0)
         for i, rng in enumerate(self._rngs):
@@ -325,10 +317,9 @@ class MazeVectorEnv(VectorEnv):
         self.batch.reset(np.arange(n), qpos, np.repeat(self._init_qvel[None], n, 0))
         self._t = 0
         self._done[:] = False
-        distance = np.linalg.norm(self.batch.qpos[:, :2] - self._goals, axis=-1)
+        distance = self._distance()
         self._reached = distance <= SUCCESS_DISTANCE
-        self._observe()
-        return self._obs.copy(), self._info()
+        return self._obs(), self._info()
 
     def step(self, actions):
         n = self.num_envs
@@ -337,7 +328,7 @@ class MazeVectorEnv(VectorEnv):
         self.batch.step(a, self.frame_skip, active=running,
                         qvel=np.clip(self.batch.qvel, -5.0, 5.0))
         self._t += 1
-        distance = np.linalg.norm(self.batch.qpos[:, :2] - self._goals, axis=-1)
+        distance = self._distance()
         success = distance <= SUCCESS_DISTANCE
         if self.reward_type == "dense":
             reward = np.exp(-distance)
@@ -348,8 +339,7 @@ class MazeVectorEnv(VectorEnv):
         trunc = running & (self._t >= self.horizon)
         self._reached |= running & success
         self._done |= term | trunc
-        self._observe()
-        return self._obs.copy(), reward, term, trunc, self._info()
+        return self._obs(), reward, term, trunc, self._info()
 
     def close(self, **kwargs: Any) -> None:
         self.batch.close()

@@ -34,8 +34,8 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 import torch
-from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorEnv, VectorWrapper
-from gymnasium.vector.utils import batch_space
+from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
+from mtirl_tasks._mujoco_batch import MujocoVectorEnv, make_batch
 from mtirl_tasks._rendering import EpisodeRenderer
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
@@ -222,10 +222,10 @@ class Reacher2Env(ReacherEnv):
 GYMNASIUM_IDS = register_task_envs("Reacher2", TASKS, Reacher2Env)
 
 
-class Reacher2VectorEnv(VectorEnv):
+class Reacher2VectorEnv(MujocoVectorEnv):
     """All tasks' Reacher arms in one vector env: a :class:`~mtirl_tasks._mujoco_batch.MjBatch`
-    of Reacher-v5's MuJoCo model stepped on `threads` threads, observations, rewards and infos
-    computed over all slots at once.
+    of Reacher-v5's MuJoCo model stepped on `threads` threads (or processes, `stepping`),
+    observations, rewards and infos computed over all slots at once.
 
     Slot i behaves exactly as ``Reacher2Env(task_ids[i], ...)`` in gymnasium's
     ``SyncVectorEnv``: ``reset(seed=s)`` seeds slot i's generator with s + i, as SyncVectorEnv
@@ -239,19 +239,11 @@ class Reacher2VectorEnv(VectorEnv):
     arrays.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
-
     def __init__(self, task_ids: np.ndarray, *, horizon: int, success_radius: float,
                  theta1_range: tuple[float, float], velocity_scale: float,
                  threads: int = 0, stepping: str = "threads") -> None:
-        from mtirl_tasks._mujoco_batch import make_batch
-
-        self.task_ids = np.asarray(task_ids, dtype=np.int64)
-        self.num_envs = n = len(self.task_ids)
-        self.single_observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)
-        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self.observation_space = batch_space(self.single_observation_space, n)
-        self.action_space = batch_space(self.single_action_space, n)
+        super().__init__(task_ids, OBS_DIM, 2)
+        n = self.num_envs
         self.horizon, self.success_radius = int(horizon), float(success_radius)
         self.theta1_range, self.velocity_scale = tuple(theta1_range), float(velocity_scale)
         template = Reacher2Env(0, horizon, success_radius, theta1_range, velocity_scale)
@@ -262,7 +254,6 @@ class Reacher2VectorEnv(VectorEnv):
         template.close()
         self.batch = make_batch(self.model, n, (tip, target), threads, stepping)
         self._targets = TARGETS[self.task_ids]
-        self._rngs = [np.random.default_rng() for _ in range(n)]
         self._t = 0
 
     def _obs(self) -> np.ndarray:
@@ -277,8 +268,7 @@ class Reacher2VectorEnv(VectorEnv):
         return {"position": tips, "success": last & (distance < self.success_radius)}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        if seed is not None:  # as SyncVectorEnv: slot i is seeded with seed + i
-            self._rngs = [np.random.default_rng(seed + i) for i in range(self.num_envs)]
+        self._seed_slots(seed)
         qpos = np.repeat(self._init_qpos[None], self.num_envs, 0)
         qpos[:, 0] = [rng.uniform(*self.theta1_range) for rng in self._rngs]
         qpos[:, 1] = 0.0
