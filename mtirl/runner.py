@@ -78,7 +78,7 @@ class RunConfig:
                          "for these small batches)", ge=1)
     update_threads: int = param(
         1, "torch intra-op threads during the algorithm's update (0 = the cores the run may use: "
-        "$MTIRL_CORES or the CPU affinity). 0 makes the update about 1.4x faster on 2 cores, but "
+        "$MTIRL_CORES or the CPU affinity). 0 made the update 1.2-1.45x faster on 2 cores, but "
         "torch splits sums across threads, so the last bits of results and with them the path "
         "of training differ from 1 thread's (1 keeps results identical to earlier versions)",
         ge=0)
