@@ -28,6 +28,7 @@ and ``peer.md``.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import subprocess
@@ -76,8 +77,10 @@ def peer_run(case: dict[str, Any], algo: str, seed: int, demos: Path, out: Path)
     r = json.loads(result.read_text())
     held, first = r["held"], r["first_bar"]
     return {"side": "imitation", "algo": algo, "seed": seed,
-            "held": {"env_steps": held["env_steps"], "wall_time": held["train_wall"]} if held else None,
-            "first": {"env_steps": first["env_steps"], "wall_time": first["train_wall"]} if first else None,
+            "held": {"env_steps": held["env_steps"], "wall_time": held["train_wall"],
+                     "train_wall": held["train_wall"]} if held else None,
+            "first": {"env_steps": first["env_steps"], "wall_time": first["train_wall"],
+                      "train_wall": first["train_wall"]} if first else None,
             "best_success": r["best_success"], "env_steps": r["total_env_steps"],
             "wall_time": r["train_wall_s"], "throughput": r["steps_per_second"],
             "hyper_parameters": r["preset"], "versions": r["versions"]}
@@ -105,9 +108,14 @@ def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[
     out = out / variant.replace("+", "_").replace("=", "-")
     summary = execute(spec, out)
     folder = Path(summary["run_dir"])
-    wall = {r["iteration"]: r["wall_time"] for r in read_metrics(folder / "timing.jsonl")}
+    timing = read_metrics(folder / "timing.jsonl")
+    wall = {r["iteration"]: r["wall_time"] for r in timing}
+    # training wall time as the peer's is measured: without the evaluations (and recording) so far
+    evals = itertools.accumulate(r["evaluate_and_record_s"] for r in timing)
+    train = {r["iteration"]: r["wall_time"] - e for r, e in zip(timing, evals)}
     points = [{"iteration": r["iteration"], "env_steps": r["env_steps"],
-               "wall_time": wall[r["iteration"]], **{k: v for k, v in r.items() if k.startswith("eval/")}}
+               "wall_time": wall[r["iteration"]], "train_wall": train[r["iteration"]],
+               **{k: v for k, v in r.items() if k.startswith("eval/")}}
               for r in read_metrics(folder / "metrics.jsonl") if f"eval/{case['task']}/success" in r]
     bar = spec.run.success_bar
     names = list(summary["final"])
@@ -116,7 +124,7 @@ def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[
 
     def cut(p):
         return {"env_steps": p["env_steps"], "wall_time": p["wall_time"],
-                "iteration": p["iteration"]} if p else None
+                "train_wall": p["train_wall"], "iteration": p["iteration"]} if p else None
 
     best = max(p[f"eval/{case['task']}/success"] for p in points)
     print(f"mtirl {variant} on {case['suite']} seed {seed}: task held {cut(one[1])}, "
@@ -130,7 +138,7 @@ def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[
 
 
 def _median(runs: list[dict[str, Any]], key: str, field: str) -> tuple[float | None, str]:
-    vals = [r[key][field] for r in runs if r.get(key)]
+    vals = [r[key][field] for r in runs if r.get(key) and r[key].get(field) is not None]
     if len(vals) < len(runs) or not vals:
         return None, f"{len(vals)}/{len(runs)} runs"
     return statistics.median(vals), f"{min(vals):,.0f}-{max(vals):,.0f}" if field == "env_steps" \
@@ -142,8 +150,9 @@ def table(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str], 
     lines = [f"### {case['suite']}: task `{case['task']}` (`{case['env_id']}`), bar "
              f"{round(case['bar'] * n)}/{n}", "",
              "| side | algorithm | trains | runs holding the bar | wall to held bar (s), median "
-             "(min-max) | env steps to held bar, median | best success per run "
-             "| training steps/s, median |", "|---|---|---|---:|---:|---:|---|---:|"]
+             "(min-max) | the same without evaluation (s) | env steps to held bar, median "
+             "| best success per run | training steps/s, median |",
+             "|---|---|---|---:|---:|---:|---:|---|---:|"]
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in runs:
         groups.setdefault((r["side"], r["algo"]), []).append(r)
@@ -152,19 +161,79 @@ def table(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str], 
         keys = [("held", "this task")] + ([("held_all_tasks", "both tasks")] if side == "mtirl" else [])
         for key, what in keys:
             wall, wall_rng = _median(rs, key, "wall_time")
+            # the peer's times are its training time (its evaluation excluded) already
+            train, train_rng = _median(rs, key, "train_wall" if side == "mtirl" else "wall_time")
+            recorded = side != "mtirl" or any((r.get(key) or {}).get("train_wall") for r in rs)
             steps, _ = _median(rs, key, "env_steps")
             held_n = sum(1 for r in rs if r.get(key))
             label = f"{side} {algo}" + (f" ({what})" if side == "mtirl" else "")
-            medians[label] = {"wall": wall, "steps": steps, "held": f"{held_n}/{len(rs)}",
+            medians[label] = {"wall": wall, "train_wall": train, "steps": steps,
+                              "held": f"{held_n}/{len(rs)}",
                               "budget_wall": statistics.median(r["wall_time"] for r in rs)}
             trains = "both tasks at once" if side == "mtirl" else "this task only"
-            wall_txt = f"{wall:.1f} ({wall_rng})" if wall is not None else f"not held in {wall_rng}"
+            wall_txt = (f"{wall:.1f} ({wall_rng})" if wall is not None else f"not held in {wall_rng}"
+                        ) if side == "mtirl" else "-"
+            train_txt = (f"{train:.1f} ({train_rng})" if train is not None
+                         else f"not held in {train_rng}") if recorded else "not recorded"
             steps_txt = f"{steps:,.0f}" if steps is not None else "-"
             best = " / ".join(f"{round(r['best_success'] * n)}" for r in rs)
             lines.append(f"| {side} | {algo} ({what}) | {trains} | {held_n}/{len(rs)} | {wall_txt} "
-                         f"| {steps_txt} | {best} | "
+                         f"| {train_txt} | {steps_txt} | {best} | "
                          f"{statistics.median(r['throughput'] for r in rs):,.0f} |")
     return lines, medians
+
+
+def section(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str], dict[str, Any]]:
+    """The markdown of one case (its command and commit, table and ratios) and what goes into
+    peer.json besides the runs."""
+    table_lines, medians = table(case, runs)
+    lines = table_lines[:2] + [f"Command: `{case['command']}` (commit {case['commit']})", ""] + \
+        table_lines[2:]
+    peer = medians.get("imitation airl", {})
+    ours = medians.get("mtirl sgail (both tasks)", {})
+    ratio = None
+    if peer.get("wall") and ours.get("wall"):
+        ratio = ours["wall"] / peer["wall"]
+        lines += ["", "Ratio, S-GAIL holding the bar on both tasks / the peer's AIRL holding it "
+                  f"on this one task: {ratio:.3f} (medians, this run; mtirl's evaluation "
+                  "included, the peer's not)."]
+    elif ours.get("wall"):
+        ratio = ours["wall"] / peer["budget_wall"]
+        lines += ["", f"The peer's AIRL did not hold the bar in every run within "
+                  f"{case['budget']:,} steps; S-GAIL's median time on both tasks over the "
+                  f"peer's median training time for the whole budget: {ratio:.3f} (an upper "
+                  "bound on the true ratio)."]
+    held_all = {k: v for k, v in medians.items()
+                if k.startswith("imitation") and v["wall"] is not None}
+    best = min(held_all, key=lambda k: held_all[k]["wall"]) if held_all else None
+    ratios: dict[str, float | None] = {}
+    for label in sorted({r["algo"] for r in runs if r["side"] == "mtirl"
+                         and r["algo"].startswith("sgail")}):
+        mine = [r for r in runs if r["side"] == "mtirl" and r["algo"] == label]
+        if not all(r.get("held_all_tasks") for r in mine):
+            continue
+        for field, how in (("wall_time", ""), ("train_wall", ", evaluation excluded on both sides")):
+            held = [r["held_all_tasks"].get(field) for r in mine]
+            if None in held:
+                continue
+            med, slowest = statistics.median(held), max(held)
+            for name, ref in (("peer airl", peer.get("wall")),
+                              (f"best peer ({best})", held_all[best]["wall"] if best else None)):
+                if ref:
+                    ratios[f"{label} both tasks / {name}{how}"] = med / ref
+                    ratios[f"slowest {label} seed / {name} median{how}"] = slowest / ref
+    lines += ["", "Ratios (medians of this invocation unless said; the peer's times never "
+              "include its evaluation):", ""]
+    lines += [f"- {k}: {v:.3f}" for k, v in ratios.items() if v is not None]
+    return lines, {"medians": medians, "ratio": ratio, "ratios": ratios}
+
+
+def _commit() -> str:
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return git("rev-parse", "--short", "HEAD") + (" with uncommitted changes"
+                                                   if git("status", "--porcelain", "--", "mtirl",
+                                                          "plugins", "tasks", "benchmarks") else "")
 
 
 def main() -> None:
@@ -174,28 +243,28 @@ def main() -> None:
                         help="peer runs (repeatable; default " + " ".join(PEER_DEFAULT) + ")")
     parser.add_argument("--mtirl", action="append", default=None, metavar="ALGO[+KEY=VALUE...]",
                         help="mtirl runs (repeatable; default " + " ".join(MTIRL_DEFAULT) + ")")
-    parser.add_argument("--only", choices=[c["suite"] for c in CASES], default=None)
+    parser.add_argument("--only", choices=[c["suite"] for c in CASES], default=None,
+                        help="run this case only; the other cases stay as peer.json has them")
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     subprocess.run(["bash", str(PEER / "setup_venv.sh")], check=True)
 
-    cases = [c for c in CASES if args.only in (None, c["suite"])]
-    result: dict[str, Any] = {"machine": machine(), "command": "python benchmarks/peer.py " + " ".join(
-        sys.argv[1:]), "cases": []}
-    md = ["# mtirl against the imitation library", "", f"Command: `{result['command']}`", "",
-          "One training at a time on this machine (2 cores; the peer with 1 torch thread; "
-          "mtirl with its defaults - 1 torch thread, reacher2's MuJoCo slots stepped on 2 "
-          "threads - and, in the rows marked so, its update on both cores). The peer: "
-          "imitation 1.0.1, Stable-Baselines3 PPO generator, the hyper-parameters of imitation's "
-          "documented AIRL and GAIL examples (docs/algorithms/airl.rst, gail.rst; listed in "
-          "peer.json), 8 environments, greedy evaluation on 40 random starts after every PPO "
-          f"round of {ROUND:,} steps. mtirl: defaults, both tasks trained at once, evaluated every "
-          "10 iterations. The same 30 expert demonstrations per task on both sides (the peer "
-          "gets the task's 30). Held: the first of 3 evaluations in a row at the bar.", ""]
+    command = "python benchmarks/peer.py " + " ".join(sys.argv[1:])
+    old = {}
+    if args.only and (args.out / "peer.json").exists():
+        old = {c["suite"]: c for c in json.loads((args.out / "peer.json").read_text())["cases"]}
+    result: dict[str, Any] = {"machine": machine(), "cases": []}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for case in cases:
+        for case in CASES:
+            if args.only not in (None, case["suite"]):
+                if case["suite"] in old:
+                    kept = old[case["suite"]]
+                    kept.setdefault("command", "python benchmarks/peer.py")
+                    kept.setdefault("commit", "0b685ed")  # the one invocation before commits were kept
+                    result["cases"].append(kept)
+                continue
             suite = Grid2() if case["suite"] == "grid2" else Reacher2()
             _, demos = get_demos(suite, 30, 0, "absorbing")
             runs = []
@@ -207,46 +276,32 @@ def main() -> None:
             for variant in args.mtirl or MTIRL_DEFAULT:
                 for seed in parse_seeds(args.seeds):
                     runs.append(mtirl_run(case, variant, seed, tmp))
-            lines, medians = table(case, runs)
-            peer = medians.get("imitation airl", {})
-            ours = medians.get("mtirl sgail (both tasks)", {})
-            ratio = None
-            if peer.get("wall") and ours.get("wall"):
-                ratio = ours["wall"] / peer["wall"]
-                lines += ["", f"Ratio, S-GAIL holding the bar on both tasks / the peer's AIRL "
-                          f"holding it on this one task: {ratio:.3f} (medians, this run)."]
-            elif ours.get("wall"):
-                ratio = ours["wall"] / peer["budget_wall"]
-                lines += ["", f"The peer's AIRL did not hold the bar in every run within "
-                          f"{case['budget']:,} steps; S-GAIL's median time on both tasks over the "
-                          f"peer's median training time for the whole budget: {ratio:.3f} (an upper "
-                          "bound on the true ratio)."]
-            held_all = {k: v for k, v in medians.items()
-                        if k.startswith("imitation") and v["wall"] is not None}
-            best = min(held_all, key=lambda k: held_all[k]["wall"]) if held_all else None
-            ratios: dict[str, float | None] = {}
-            for label in sorted({r["algo"] for r in runs if r["side"] == "mtirl"
-                                 and r["algo"].startswith("sgail")}):
-                mine = [r for r in runs if r["side"] == "mtirl" and r["algo"] == label]
-                held = [r["held_all_tasks"]["wall_time"] for r in mine if r.get("held_all_tasks")]
-                if len(held) < len(mine):
-                    continue
-                med, slowest = statistics.median(held), max(held)
-                if peer.get("wall"):
-                    ratios[f"{label} both tasks / peer airl"] = med / peer["wall"]
-                    ratios[f"slowest {label} seed / peer airl median"] = slowest / peer["wall"]
-                if best:
-                    ratios[f"{label} both tasks / best peer ({best})"] = med / held_all[best]["wall"]
-                    ratios[f"slowest {label} seed / best peer ({best}) median"] = (
-                        slowest / held_all[best]["wall"])
-            lines += ["", "Ratios (medians of this invocation unless said):", ""]
-            lines += [f"- {k}: {v:.3f}" for k, v in ratios.items() if v is not None]
-            result["cases"].append({**case, "runs": runs, "medians": medians, "ratio": ratio,
-                                    "ratios": ratios})
-            md += lines + [""]
-            args.out.mkdir(parents=True, exist_ok=True)
-            (args.out / "peer.json").write_text(json.dumps(result, indent=2) + "\n")
-            (args.out / "peer.md").write_text("\n".join(md))
+            result["cases"].append({**case, "command": command, "commit": _commit(), "runs": runs})
+            write(result, args.out)
+    write(result, args.out)
+
+
+def write(result: dict[str, Any], out: Path) -> None:
+    md = ["# mtirl against the imitation library", "",
+          "One training at a time on this machine (2 cores; the peer with 1 torch thread; "
+          "mtirl with its defaults - 1 torch thread in the update, reacher2's MuJoCo slots "
+          "stepped on both cores - and its variants in the rows marked so). The peer: "
+          "imitation 1.0.1, Stable-Baselines3 PPO generator, the hyper-parameters of imitation's "
+          "documented AIRL and GAIL examples (docs/algorithms/airl.rst, gail.rst; listed in "
+          "peer.json), 8 environments, greedy evaluation on 40 random starts after every PPO "
+          f"round of {ROUND:,} steps, its times without that evaluation. mtirl: defaults, both "
+          "tasks trained at once, evaluated every 10 iterations; its times are given with its "
+          "evaluation and recording (the wall clock of the run) and without them (as the peer's "
+          "are taken). The same 30 expert demonstrations per task on both sides (the peer gets "
+          "the task's 30). Held: the first of 3 evaluations in a row at the bar. Each case is "
+          "one invocation of the script; its ratios compare runs of that invocation only.", ""]
+    for case in result["cases"]:
+        lines, extra = section(case, case["runs"])
+        case.update(extra)
+        md += lines + [""]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "peer.json").write_text(json.dumps(result, indent=2) + "\n")
+    (out / "peer.md").write_text("\n".join(md))
 
 
 if __name__ == "__main__":

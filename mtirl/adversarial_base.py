@@ -105,9 +105,11 @@ class AdversarialImitation(Algorithm):
         if self.shaped:
             self.disc: nn.Module = ShapedDiscriminator(
                 self.spec.obs_dim, self.context_dim if self.disc_uses_context else 0,
-                self.config.disc_hidden, self.config.generator.gamma)
+                self.config.disc_hidden, self.config.generator.gamma,
+                unique_rows=self.spec.finite_states)
             return
-        self.disc = mlp(self.disc_input_dim(), self.config.disc_hidden, 1)
+        self.disc = mlp(self.disc_input_dim(), self.config.disc_hidden, 1,
+                        unique_rows=self.spec.finite_states)
 
     def disc_input_dim(self) -> int:
         """Width of :meth:`disc_input`."""
@@ -300,12 +302,13 @@ class ShapedDiscriminator(nn.Module):
     successor; there gamma h(s') is taken as 0.
     """
 
-    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...], gamma: float) -> None:
+    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...], gamma: float, *,
+                 unique_rows: bool = False) -> None:
         super().__init__()
         self.context_dim = context_dim
         self.gamma = gamma
-        self.g_net = mlp(obs_dim + 1 + context_dim, hidden, 1)
-        self.h_net = mlp(obs_dim + 1 + context_dim, hidden, 1)
+        self.g_net = mlp(obs_dim + 1 + context_dim, hidden, 1, unique_rows=unique_rows)
+        self.h_net = mlp(obs_dim + 1 + context_dim, hidden, 1, unique_rows=unique_rows)
 
     def _x(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         parts = [state_features(obs, absorbing)]

@@ -60,6 +60,11 @@ class SuiteSpec:
     observation_space: gym.spaces.Box
     action_space: gym.spaces.Discrete | gym.spaces.Box
     horizon: int
+    finite_states: bool = False
+    """Observations come from a small finite set (a grid's cells), so a batch repeats the same
+    network inputs many times. Networks built by :func:`mtirl.nets.mlp` then evaluate each
+    distinct input row once per pass (:class:`mtirl.nets.UniqueRowsMLP`; the run's
+    ``run.unique_rows`` turns that off)."""
 
     def __post_init__(self) -> None:
         if not self.tasks:

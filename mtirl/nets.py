@@ -10,15 +10,74 @@ from torch import nn
 from mtirl.api import SuiteSpec
 
 
-def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01) -> nn.Sequential:
-    """in -> hidden... -> out with leaky-ReLU between layers (the S-GAIL code's choice)."""
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01,
+        unique_rows: bool = False) -> nn.Sequential:
+    """in -> hidden... -> out with leaky-ReLU between layers (the S-GAIL code's choice).
+
+    `unique_rows` (for suites with ``SuiteSpec.finite_states``) gives a :class:`UniqueRowsMLP`:
+    the same layers and parameters, evaluated once per distinct input row."""
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden:
         layers += [nn.Linear(last, width), nn.LeakyReLU(slope)]
         last = width
     layers.append(nn.Linear(last, out_dim))
-    return nn.Sequential(*layers)
+    return UniqueRowsMLP(*layers) if unique_rows else nn.Sequential(*layers)
+
+
+class UniqueRowsMLP(nn.Sequential):
+    """An MLP that evaluates each distinct row of its input once and copies the results out.
+
+    On a grid a batch of thousands of steps holds a few hundred distinct (s, c) inputs; every
+    network pass of an update (TRPO's Fisher-vector products and line search, the
+    discriminator's and the value function's steps) then costs a few hundred rows. The function
+    is the same, y_i = net(x_i) for every row, and so are the gradients,
+    dL/dtheta = sum_i dL/dy_i dy_i/dtheta = sum_u (sum_{i: x_i = u} dL/dy_i) dy_u/dtheta, up to
+    floating-point summation order (the inner sums are taken before the network's backward
+    pass instead of inside its matrix products): the last bits of results differ from the plain
+    :class:`torch.nn.Sequential`'s, and with them the path of a long training.
+
+    Rows are grouped by a fixed random projection of each row (one matrix-vector product and a
+    sort of the keys), and the grouping is checked exactly (every row equal to its group's
+    first); where the check fails, where fewer than half the rows repeat, or where the input
+    needs its own gradient (an input-gradient penalty), the plain pass runs. State-dict keys
+    are those of the plain MLP, so checkpoints load either way.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        groups = None if x.requires_grad or x.dim() < 2 else unique_row_groups(x.detach())
+        if groups is None:
+            return super().forward(x)
+        first, inverse = groups
+        flat = x.reshape(-1, x.shape[-1])
+        out = super().forward(flat.index_select(0, first)).index_select(0, inverse)
+        return out.reshape(*x.shape[:-1], out.shape[-1])
+
+
+_PROJECTIONS: dict[int, torch.Tensor] = {}
+
+
+def unique_row_groups(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+    """(first, inverse) for the rows of `x` [..., d] flattened to [n, d]: ``first`` [u] indexes
+    one row of each distinct value, ``x[first][inverse] == x`` exactly; None when fewer than
+    half the rows repeat (or n < 2)."""
+    d = x.shape[-1]
+    flat = x.reshape(-1, d)
+    n = flat.shape[0]
+    if n < 2 or not flat.dtype.is_floating_point:
+        return None
+    proj = _PROJECTIONS.get(d)
+    if proj is None or proj.dtype != flat.dtype:
+        # a private generator: the global torch stream is not touched
+        gen = torch.Generator().manual_seed(0x5EED + d)
+        proj = _PROJECTIONS[d] = (torch.rand(d, generator=gen, dtype=torch.float64) + 0.5).to(flat.dtype)
+    keys, inverse = torch.unique(flat @ proj, sorted=True, return_inverse=True)
+    if 2 * keys.shape[0] > n:
+        return None
+    first = torch.empty(keys.shape[0], dtype=torch.long).scatter_(0, inverse, torch.arange(n))
+    if not torch.equal(flat.index_select(0, first).index_select(0, inverse), flat):
+        return None  # two distinct rows share a key: no grouping, the plain pass
+    return first, inverse
 
 
 def state_features(obs: torch.Tensor, absorbing: torch.Tensor) -> torch.Tensor:

@@ -41,6 +41,7 @@ from mtirl.runner import (
     ProgressFn,
     RunSpec,
     Training,
+    algorithm_context,
     check_memory,
     open_folder,
 )
@@ -246,8 +247,7 @@ def execute_retrain(spec: RetrainSpec, *, force: bool = False,
     A folder that holds a run already is refused unless `force`."""
     run_spec, suite, path = spec.run_spec, spec.suite, spec.path
     check_memory(suite.spec, run_spec.run)
-    algo = Retrain(AlgorithmContext(suite.spec, run_spec.seed, run_spec.run.iterations,
-                                    tabular=suite.tabular()), run_spec.algo_config, spec.source)
+    algo = Retrain(algorithm_context(run_spec, suite), run_spec.algo_config, spec.source)
     with RunLock(path):
         open_folder(path, run_spec, force=force)
         return _RetrainTraining(algo, run_spec, suite, path).run(progress)

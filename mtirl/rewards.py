@@ -27,11 +27,11 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import Algorithm, AlgorithmContext, Suite
+from mtirl.api import Algorithm, Suite
 from mtirl.config import from_dict
 from mtirl.errors import MtirlError
 from mtirl.evaluation import task_context
-from mtirl.runner import RunConfig, RunSpec, load_checkpoint
+from mtirl.runner import RunConfig, RunSpec, algorithm_context, load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -86,8 +86,8 @@ def load_run(run_dir: Path | str, *, need_reward: bool = True) -> LoadedRun:
     """Rebuild the run in `run_dir` (a folder ``mtirl run`` wrote) from its ``config.json`` and
     ``checkpoint.pt``.
 
-    The algorithm is built as the runner builds it, ``Algorithm(AlgorithmContext(spec, seed,
-    iterations, tabular=suite.tabular()), config)``, then given the checkpoint's state. With
+    The algorithm is built as the runner builds it, ``Algorithm(algorithm_context(run_spec,
+    suite), config)``, then given the checkpoint's state. With
     `need_reward` (the default) an algorithm that learns no reward (``learns_reward = False``,
     e.g. bc) is refused before its checkpoint is read. Every failure is one
     :class:`~mtirl.errors.MtirlError` line.
@@ -112,8 +112,7 @@ def load_run(run_dir: Path | str, *, need_reward: bool = True) -> LoadedRun:
                          f"{path} has no reward to use")
     suite = registry.load_suite(run_spec.suite)(run_spec.suite_config)
     checkpoint = load_checkpoint(path / "checkpoint.pt")
-    algo = algo_cls(AlgorithmContext(suite.spec, run_spec.seed, run_spec.run.iterations,
-                                     tabular=suite.tabular()), run_spec.algo_config)
+    algo = algo_cls(algorithm_context(run_spec, suite), run_spec.algo_config)
     try:
         algo.load_state_dict(checkpoint["algorithm"])
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:

@@ -82,6 +82,11 @@ class RunConfig:
         "torch splits sums across threads, so the last bits of results and with them the path "
         "of training differ from 1 thread's (1 keeps results identical to earlier versions)",
         ge=0)
+    unique_rows: bool = param(
+        True, "on suites whose observations come from a small finite set (grid2), networks "
+        "evaluate each distinct input row once per pass: the same function and gradients, "
+        "summed in another order, so the last bits of results differ from false's (false "
+        "reproduces results of versions before it)")
     sinks: tuple[str, ...] = param(("rerun",), "output sinks besides metrics.jsonl, by name in the "
                                    "entry-point group mtirl.sinks (rerun = recording.rrd)")
 
@@ -110,6 +115,15 @@ class RunSpec:
         return {"algo": self.algo, "label": self.name, "suite": self.suite, "seed": self.seed,
                 "run": to_dict(self.run), "algorithm": to_dict(self.algo_config),
                 "suite_config": to_dict(self.suite_config)}
+
+
+def algorithm_context(run_spec: RunSpec, suite: Suite) -> AlgorithmContext:
+    """What the run's algorithm is built from: the suite's spec (with ``finite_states`` off when
+    ``run.unique_rows`` is false), the seed, the iteration budget and the tabular MDP."""
+    spec = suite.spec
+    if spec.finite_states and not run_spec.run.unique_rows:
+        spec = dataclasses.replace(spec, finite_states=False)
+    return AlgorithmContext(spec, run_spec.seed, run_spec.run.iterations, tabular=suite.tabular())
 
 
 def _split_overrides(overrides: Mapping[str, str]) -> dict[str, dict[str, str]]:
@@ -391,9 +405,8 @@ class Training:
         torch.set_num_threads(run.threads)
         self.update_threads = run.update_threads or available_cores()
         if algo is None:
-            algo = registry.load_algorithm(run_spec.algo)(
-                AlgorithmContext(suite.spec, seed, run.iterations, tabular=suite.tabular()),
-                run_spec.algo_config)
+            algo = registry.load_algorithm(run_spec.algo)(algorithm_context(run_spec, suite),
+                                                          run_spec.algo_config)
         self.algo: Algorithm = algo
         self.collect_gen = torch.Generator().manual_seed(seed)
         self.eval_gen = torch.Generator().manual_seed(seed + 1)  # sampled evaluation actions

@@ -60,7 +60,8 @@ class InfoGAIL(AdversarialImitation):
 
     def build_extra(self) -> None:
         spec = self.spec
-        self.q = mlp(spec.obs_dim + 1 + spec.action_dim, self.config.posterior_hidden, self.n_codes)
+        self.q = mlp(spec.obs_dim + 1 + spec.action_dim, self.config.posterior_hidden, self.n_codes,
+                     unique_rows=spec.finite_states)
 
     def context(self, task: torch.Tensor) -> torch.Tensor:
         """c ~ Uniform{1..K}, whatever the task: the codes carry no labels."""

@@ -311,7 +311,7 @@ class Grid2(Suite):
         self.spec = SuiteSpec(
             name="grid2", tasks=TASKS,
             observation_space=gym.spaces.Box(0.0, 1.0, (obs_dim(self.config.encoding),), np.float32),
-            action_space=gym.spaces.Discrete(4), horizon=self.config.horizon)
+            action_space=gym.spaces.Discrete(4), horizon=self.config.horizon, finite_states=True)
 
     def make_env(self, envs_per_task: int, seed: int) -> GridVectorEnv:
         return GridVectorEnv(np.repeat(np.arange(len(TASKS)), envs_per_task),

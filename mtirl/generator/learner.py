@@ -55,9 +55,10 @@ class ValueFunction(nn.Module):
     """V_phi(s, c): concat(features(s), c) -> hidden -> 1. (The authors' s -> 128 plus c -> 128,
     added, is the same first layer written as two.)"""
 
-    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...]) -> None:
+    def __init__(self, obs_dim: int, context_dim: int, hidden: tuple[int, ...], *,
+                 unique_rows: bool = False) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + 1 + context_dim, hidden, 1)
+        self.net = mlp(obs_dim + 1 + context_dim, hidden, 1, unique_rows=unique_rows)
 
     def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([state_features(obs, absorbing), context], -1)).squeeze(-1)
@@ -70,7 +71,8 @@ class PolicyGradientLearner:
         self.spec = spec
         self.config = config
         self.policy = make_policy(spec, context_dim, config.hidden)
-        self.value = ValueFunction(spec.obs_dim, context_dim, config.value_hidden)
+        self.value = ValueFunction(spec.obs_dim, context_dim, config.value_hidden,
+                                   unique_rows=spec.finite_states)
         self.value_opt = Adam(self.value.parameters(), lr=config.value_lr)
         self.policy_opt = (Adam(self.policy.parameters(), lr=config.ppo_lr)
                            if config.learner == "ppo" else None)

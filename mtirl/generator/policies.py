@@ -31,9 +31,10 @@ class ConditionedPolicy(nn.Module):
 class CategoricalPolicy(ConditionedPolicy):
     """concat(s, c) -> hidden -> softmax over the discrete actions."""
 
-    def __init__(self, obs_dim: int, context_dim: int, n_actions: int, hidden: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, context_dim: int, n_actions: int, hidden: Sequence[int], *,
+                 unique_rows: bool = False) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + context_dim, hidden, n_actions)
+        self.net = mlp(obs_dim + context_dim, hidden, n_actions, unique_rows=unique_rows)
 
     def logits(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, context], dim=-1))
@@ -58,9 +59,9 @@ class GaussianPolicy(ConditionedPolicy):
     """
 
     def __init__(self, obs_dim: int, context_dim: int, action_dim: int, hidden: Sequence[int],
-                 init_log_std: float = -0.5) -> None:
+                 init_log_std: float = -0.5, *, unique_rows: bool = False) -> None:
         super().__init__()
-        self.net = mlp(obs_dim + context_dim, hidden, action_dim)
+        self.net = mlp(obs_dim + context_dim, hidden, action_dim, unique_rows=unique_rows)
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Independent:
@@ -85,5 +86,7 @@ def gaussian_log_prob(mean: torch.Tensor, log_std: torch.Tensor, actions: torch.
 def make_policy(spec: SuiteSpec, context_dim: int, hidden: Sequence[int]) -> ConditionedPolicy:
     """A categorical policy for discrete suites, a Gaussian one for continuous suites."""
     if spec.discrete:
-        return CategoricalPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden)
-    return GaussianPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden)
+        return CategoricalPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden,
+                                 unique_rows=spec.finite_states)
+    return GaussianPolicy(spec.obs_dim, context_dim, spec.action_dim, hidden,
+                          unique_rows=spec.finite_states)

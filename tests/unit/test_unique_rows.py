@@ -1,0 +1,107 @@
+"""UniqueRowsMLP: each distinct input row evaluated once, same function and gradients."""
+
+from __future__ import annotations
+
+import torch
+
+from mtirl import registry
+from mtirl.api import AlgorithmContext
+from mtirl.nets import UniqueRowsMLP, mlp, unique_row_groups
+from mtirl.runner import RunConfig, RunSpec, algorithm_context
+
+
+def _one_hot_rows(n: int, cells: int, seed: int = 0) -> torch.Tensor:
+    gen = torch.Generator().manual_seed(seed)
+    x = torch.zeros(n, cells + 2)
+    x[torch.arange(n), torch.randint(cells, (n,), generator=gen)] = 1.0
+    x[torch.arange(n), cells + torch.randint(2, (n,), generator=gen)] = 1.0
+    return x
+
+
+def _pair(in_dim: int, out_dim: int) -> tuple[torch.nn.Sequential, torch.nn.Sequential]:
+    torch.manual_seed(3)
+    plain = mlp(in_dim, (32, 32), out_dim)
+    unique = mlp(in_dim, (32, 32), out_dim, unique_rows=True)
+    unique.load_state_dict(plain.state_dict())
+    return plain, unique
+
+
+def test_groups_are_exact_and_cover_every_row():
+    x = _one_hot_rows(500, 20)
+    first, inverse = unique_row_groups(x)
+    assert torch.equal(x[first][inverse], x)
+    assert len(first) == len(torch.unique(x, dim=0))
+
+
+def test_groups_refused_when_rows_do_not_repeat():
+    x = torch.randn(300, 7)
+    assert unique_row_groups(x) is None
+
+
+def test_same_outputs_and_gradients_as_the_plain_mlp():
+    x = _one_hot_rows(800, 30)
+    weights = torch.randn(800, 4)
+    plain, unique = _pair(x.shape[1], 4)
+    assert isinstance(unique, UniqueRowsMLP) and not isinstance(plain, UniqueRowsMLP)
+    y_plain, y_unique = plain(x), unique(x)
+    torch.testing.assert_close(y_unique, y_plain, rtol=1e-6, atol=1e-7)
+    (y_plain * weights).sum().backward()
+    (y_unique * weights).sum().backward()
+    for p, u in zip(plain.parameters(), unique.parameters()):
+        torch.testing.assert_close(u.grad, p.grad, rtol=1e-5, atol=1e-6)
+
+
+def test_second_order_gradients_match():
+    """TRPO's Fisher-vector product differentiates through a gradient."""
+    x = _one_hot_rows(600, 25, seed=1)
+    plain, unique = _pair(x.shape[1], 3)
+
+    def hvp(net):
+        logp = torch.log_softmax(net(x), -1)
+        kl = (logp.exp().detach() * (logp.detach() - logp)).sum(-1).mean()
+        params = list(net.parameters())
+        grads = torch.autograd.grad(kl, params, create_graph=True)
+        v = [torch.ones_like(g) for g in grads]
+        return torch.autograd.grad(sum((g * vi).sum() for g, vi in zip(grads, v)), params)
+
+    for a, b in zip(hvp(plain), hvp(unique)):
+        torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-6)
+
+
+def test_input_that_needs_its_gradient_takes_the_plain_pass():
+    x = _one_hot_rows(400, 10).requires_grad_(True)
+    plain, unique = _pair(x.shape[1], 1)
+    unique(x).sum().backward()
+    g_unique = x.grad.clone()
+    x.grad = None
+    plain(x).sum().backward()
+    assert torch.equal(g_unique, x.grad)  # every row its own input gradient, duplicates too
+
+
+def test_batched_leading_dimensions_and_checkpoints():
+    x = _one_hot_rows(240, 12).reshape(20, 12, -1)
+    plain, unique = _pair(x.shape[-1], 2)
+    torch.testing.assert_close(unique(x), plain(x), rtol=1e-6, atol=1e-7)
+    assert list(unique.state_dict()) == list(plain.state_dict())
+
+
+def test_grid2_networks_use_it_and_the_run_setting_turns_it_off():
+    suite = registry.load_suite("grid2")()
+    assert suite.spec.finite_states
+    spec = RunSpec("sgail", "grid2", 0, RunConfig(), registry.load_algorithm("sgail").Config(),
+                   suite.config)
+    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
+    assert isinstance(algo.learner.policy.net, UniqueRowsMLP)
+    assert isinstance(algo.learner.value.net, UniqueRowsMLP)
+    off = RunSpec("sgail", "grid2", 0, RunConfig(unique_rows=False), spec.algo_config, suite.config)
+    algo = registry.load_algorithm("sgail")(algorithm_context(off, suite), spec.algo_config)
+    assert not isinstance(algo.learner.policy.net, UniqueRowsMLP)
+    assert not any(isinstance(m, UniqueRowsMLP) for m in algo.disc.modules())
+
+
+def test_continuous_suites_keep_the_plain_mlp():
+    suite = registry.load_suite("reacher2")()
+    assert not suite.spec.finite_states
+    algo = registry.load_algorithm("sgail")(AlgorithmContext(suite.spec, 0, 10),
+                                            registry.load_algorithm("sgail").Config())
+    assert not isinstance(algo.learner.policy.net, UniqueRowsMLP)
