@@ -15,10 +15,10 @@ import numpy as np
 import torch
 
 from mtirl import registry
-from mtirl.api import AlgorithmContext, available_cores
+from mtirl.api import available_cores
 from mtirl.demos import get_demos
 from mtirl.rollout import collect
-from mtirl.runner import execute, resolve
+from mtirl.runner import algorithm_context, execute, resolve
 
 
 def machine() -> dict[str, Any]:
@@ -51,8 +51,7 @@ def sgail_iterations(case: str, iterations: int,
     run = spec.run
     update_threads = run.update_threads or available_cores()
     torch.set_num_threads(run.threads)
-    algo = registry.load_algorithm("sgail")(
-        AlgorithmContext(suite.spec, 0, iterations), spec.algo_config)
+    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
     env = suite.make_env(run.envs_per_task, 0)
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
     gen = torch.Generator().manual_seed(0)

@@ -221,6 +221,12 @@ def main() -> None:
         return
     torch.set_num_threads(1)
     suites = args.suites.split(",")
+    old_path = args.out / "limits.json"
+    kept = {}  # rows of other suites from an earlier invocation, when only some are measured
+    if args.suites != ",".join(SUITES) and old_path.exists():
+        old = json.loads(old_path.read_text())
+        kept = {k: {"command": old["command"], "matmul_gflops": old["matmul_gflops"]} | v
+                for k, v in old["suites"].items() if k not in suites}
     result: dict[str, Any] = {
         "machine": machine(),
         "command": f"python benchmarks/limits.py --repeats {args.repeats} --iterations "
@@ -230,6 +236,7 @@ def main() -> None:
                           "2 threads": matmul_gflops(2, args.repeats)},
         "suites": {}}
     print(result["matmul_gflops"], flush=True)
+    result["suites"] = dict(kept)
     bare: dict[str, dict[str, Any]] = {}
     for name in suites:
         row: dict[str, Any] = {}
@@ -256,7 +263,8 @@ def main() -> None:
             total = sum(flops.values())
             row["update_floor_ms"] = {
                 t: 1000 * total / (result["matmul_gflops"][t] * 1e9) for t in result["matmul_gflops"]}
-        result["suites"][name] = row
+        result["suites"][name] = {"command": result["command"],
+                                  "matmul_gflops": result["matmul_gflops"]} | row
         print(name, {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
                      for k, v in row.items()}, flush=True)
         args.out.mkdir(parents=True, exist_ok=True)
@@ -281,12 +289,19 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
     def cell(d: dict[str, float] | None) -> str:
         return "-" if not d else f"{d['median']:,.0f} ({d['min']:,.0f}-{d['max']:,.0f})"
 
-    mm = result["matmul_gflops"]
+    commands: dict[str, list[str]] = {}
+    for name, r in result["suites"].items():
+        commands.setdefault(r.get("command", result["command"]), []).append(name)
     md = ["# Limits: what each suite's training keeps of the machine's speed", "",
-          f"Command: `{result['command']}`. {result['machine']['cpus']} CPUs. Environment steps "
-          "per second, median (min-max) over the repeats; see the script's docstring for what "
-          f"each column steps. float32 matmul [4096, 128] x [128, 128]: {mm['1 thread']:.1f} "
-          f"GFLOP/s on 1 thread, {mm['2 threads']:.1f} on 2.", "",
+          f"{result['machine']['cpus']} CPUs. Environment steps per second, median (min-max) "
+          "over the repeats; see the script's docstring for what each column steps. Rows of one "
+          "command were measured in one invocation; compare rows across commands with care "
+          "(this machine is shared).", ""]
+    for command, names in commands.items():
+        mm = next(result["suites"][n].get("matmul_gflops", result["matmul_gflops"]) for n in names)
+        md.append(f"- `{command}`: {', '.join(names)} (float32 matmul [4096, 128] x [128, 128]: "
+                  f"{mm['1 thread']:.1f} GFLOP/s on 1 thread, {mm['2 threads']:.1f} on 2)")
+    md += ["",
           "| suite | bare mj_step, 1 core | bare mj_step, 2 cores | suite env | collection | "
           "training | training / bare 2 cores | collection / bare 2 cores | update share | "
           "where the time goes |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]

@@ -39,9 +39,13 @@ class UniqueRowsMLP(nn.Sequential):
 
     Rows are grouped by a fixed random projection of each row (one matrix-vector product and a
     sort of the keys), and the grouping is checked exactly (every row equal to its group's
-    first); where the check fails, where fewer than half the rows repeat, or where the input
-    needs its own gradient (an input-gradient penalty), the plain pass runs. State-dict keys
-    are those of the plain MLP, so checkpoints load either way.
+    first); where the check fails, where fewer than half the rows repeat, where there are
+    fewer than :data:`MIN_ROWS` rows (acting on a few hundred slots gains little), or where the
+    input needs its own gradient (an input-gradient penalty), the plain pass runs. State-dict
+    keys are those of the plain MLP, so checkpoints load either way.
+
+    A caller that evaluates many subsets of one fixed input (minibatches of a regression) groups
+    it once with :func:`unique_row_groups` and runs :meth:`plain` on the distinct rows.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -53,18 +57,27 @@ class UniqueRowsMLP(nn.Sequential):
         out = super().forward(flat.index_select(0, first)).index_select(0, inverse)
         return out.reshape(*x.shape[:-1], out.shape[-1])
 
+    def plain(self, x: torch.Tensor) -> torch.Tensor:
+        """The layers on every row of `x`, without grouping."""
+        return super().forward(x)
+
+
+MIN_ROWS = 512
+"""Fewest rows :class:`UniqueRowsMLP` groups."""
+
 
 _PROJECTIONS: dict[int, torch.Tensor] = {}
 
 
-def unique_row_groups(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+def unique_row_groups(x: torch.Tensor, min_rows: int = MIN_ROWS
+                      ) -> tuple[torch.Tensor, torch.Tensor] | None:
     """(first, inverse) for the rows of `x` [..., d] flattened to [n, d]: ``first`` [u] indexes
     one row of each distinct value, ``x[first][inverse] == x`` exactly; None when fewer than
-    half the rows repeat (or n < 2)."""
+    half the rows repeat or there are fewer than `min_rows`."""
     d = x.shape[-1]
     flat = x.reshape(-1, d)
     n = flat.shape[0]
-    if n < 2 or not flat.dtype.is_floating_point:
+    if n < max(min_rows, 2) or not flat.dtype.is_floating_point:
         return None
     proj = _PROJECTIONS.get(d)
     if proj is None or proj.dtype != flat.dtype:

@@ -13,8 +13,15 @@ task's configuration fixed, so that only the task variable c says which goal to 
 
 Observation: Meta-World's 39 numbers without the goal ``[36:39]`` (the task variable alone names
 it, as in reacher2), cast to float32: hand xyz, gripper opening, the objects' positions and
-quaternions, and the same 18 numbers of the previous step. Action: Meta-World's 4 numbers in
-[-1, 1] (hand displacement xyz, gripper).
+quaternions, and the same 18 numbers of the previous step; the positions multiplied by
+``position_scale`` (10: decimetres, the default). Action: Meta-World's 4 numbers in [-1, 1]
+(hand displacement xyz, gripper).
+
+Defaults for the algorithms (``algo_defaults``): log pi in the absorbing state is minus the
+policy's entropy (``generator.absorbing_log_pi=entropy``), see :class:`SawyerSuite`. Both
+defaults come from S-GAIL on mw-reach2 (results/metaworld/README.md): with metres and log pi = 0
+its policies came to the edge of the success ball and stopped or drifted past it; with both it
+held the bar.
 
 Starts. With the configuration frozen, Meta-World's resets are deterministic (``reset(seed=)`` is
 ignored), so the variety comes from this suite's own seeded random stream: the hand's start moves
@@ -44,6 +51,7 @@ import os
 import pickle
 import sys
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -70,6 +78,15 @@ with warnings.catch_warnings():
 
 OBS_DIM = 36
 """Meta-World's 39 observation numbers less the goal's three."""
+POSITION_DIMS = (0, 1, 2, 4, 5, 6, 11, 12, 13, 18, 19, 20, 22, 23, 24, 29, 30, 31)
+"""The observation's positions (m): hand, first and second object, in this and the last frame."""
+
+
+def observation_scale(position_scale: float) -> np.ndarray:
+    """float64 [36]: the factor of each observation number (`position_scale` on positions)."""
+    scale = np.ones(OBS_DIM)
+    scale[list(POSITION_DIMS)] = position_scale
+    return scale
 MIN_OBJECT_GOAL_XY = 0.15
 """reach-v3, push-v3 and pick-place-v3 redraw their configuration until the object is at least
 this far (xy) from the goal; with the configuration frozen their ``reset()`` would loop forever."""
@@ -196,7 +213,7 @@ class SawyerTaskEnv(gym.Env):
     def __init__(self, task: int = 0, suite: str = "mw-reach2", horizon: int = 150,
                  hand_jitter: tuple[float, float, float] = (0.05, 0.025, 0.025),
                  object_jitter: float = 0.03, terminate_on_success: bool = True,
-                 render_mode: str | None = None,
+                 position_scale: float = 1.0, render_mode: str | None = None,
                  camera: str = "corner", size: int = 240) -> None:
         self.spec_task = SUITE_TASKS[suite]()[task]
         colour = TASK_SPECS[suite][task].color
@@ -204,6 +221,7 @@ class SawyerTaskEnv(gym.Env):
         self.task = int(task)
         self.horizon = int(horizon)
         self.terminate_on_success = bool(terminate_on_success)
+        self._scale = observation_scale(position_scale) if position_scale != 1.0 else None
         self.render_mode = render_mode
         self.camera = camera
         cls = _environment_class(self.spec_task.env_name)
@@ -251,7 +269,11 @@ class SawyerTaskEnv(gym.Env):
             raw, _ = self.env.reset()
         self._t = 0
         self._reached = False
-        return raw[:OBS_DIM].astype(np.float32), {"success": False, "position": self._point(raw)}
+        return self._obs(raw), {"success": False, "position": self._point(raw)}
+
+    def _obs(self, raw: np.ndarray) -> np.ndarray:
+        obs = raw[:OBS_DIM] if self._scale is None else raw[:OBS_DIM] * self._scale
+        return obs.astype(np.float32)
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
@@ -259,7 +281,7 @@ class SawyerTaskEnv(gym.Env):
         self._t += 1
         success = bool(info["success"])
         self._reached |= success
-        return (raw[:OBS_DIM].astype(np.float32), float(reward),
+        return (self._obs(raw), float(reward),
                 success and self.terminate_on_success, self._t >= self.horizon,
                 {"success": self._reached, "position": self._point(raw)})
 
@@ -314,14 +336,15 @@ class MetaWorldExpert:
     """Meta-World's scripted policy of each task, given the true goal (stochastic=False: the
     scripts are deterministic; `deterministic` is accepted and ignored)."""
 
-    def __init__(self, suite: str) -> None:
+    def __init__(self, suite: str, position_scale: float = 1.0) -> None:
         tasks = SUITE_TASKS[suite]()
         self.policies = [getattr(mw_policies, t.policy)() for t in tasks]
         self.goals = np.array([task_goal(suite, i) for i in range(len(tasks))])
+        self.scale = observation_scale(position_scale)
 
     def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
             generator: torch.Generator | None = None) -> torch.Tensor:
-        o = obs.numpy().astype(np.float64)
+        o = obs.numpy().astype(np.float64) / self.scale  # Meta-World's own numbers
         task = context.argmax(-1).numpy()
         actions = np.zeros((len(o), 4))
         with warnings.catch_warnings():
@@ -342,6 +365,10 @@ class SawyerConfig:
                                  "object does not define the goal", ge=0.0)
     terminate_on_success: bool = param(True, "end the episode at the first success (absorbing "
                                        "state after it); false: run to the horizon")
+    position_scale: float = param(
+        10.0, "observed positions (hand, objects) multiplied by this: 10 (default) gives "
+        "decimetres, so the few millimetres that separate a success at the 5 cm radius from a "
+        "miss are a visible difference to the networks; 1 = Meta-World's metres", gt=0.0)
     workers: int = param(2, "processes stepping the environments (0 = this process; vector envs "
                          "of fewer than 8 slots always run here)", ge=0)
     camera: str = param("corner", "Meta-World camera for rendered episodes (corner, corner2, "
@@ -363,6 +390,11 @@ class SawyerSuite(Suite):
     run_defaults: ClassVar[dict[str, Any]] = {
         "envs_per_task": 16, "success_bar": 0.95, "eval_every": 10, "render_every": 50}
     """16 episodes of up to 150 steps per task and iteration; 38/40 per task counts as solved."""
+    algo_defaults: ClassVar[Mapping[str, str]] = {"generator.absorbing_log_pi": "entropy"}
+    """Episodes end at the first success here, and the policy is a density over 4 continuous
+    actions: with log pi = 0 in the absorbing state, S-GAIL's reward f - (1 - beta) log pi paid
+    every step before the goal about 4 more than a step after it (measured on a trained
+    mw-reach2 policy), a premium on not finishing; minus the entropy removes it."""
     target_radius: ClassVar[float] = 0.05
 
     def __init__(self, config: SawyerConfig | None = None) -> None:
@@ -380,7 +412,8 @@ class SawyerSuite(Suite):
         c = self.config
         return {"suite": self.name, "horizon": c.horizon,
                 "hand_jitter": (c.hand_jitter_x, c.hand_jitter_yz, c.hand_jitter_yz),
-                "object_jitter": c.object_jitter, "terminate_on_success": c.terminate_on_success}
+                "object_jitter": c.object_jitter, "terminate_on_success": c.terminate_on_success,
+                "position_scale": c.position_scale}
 
     def versions(self) -> dict[str, str]:
         from importlib.metadata import version
@@ -396,7 +429,7 @@ class SawyerSuite(Suite):
         return env
 
     def expert(self) -> Policy:
-        return MetaWorldExpert(self.name)
+        return MetaWorldExpert(self.name, self.config.position_scale)
 
     def goals(self) -> np.ndarray:
         """float [n_tasks, 3]: each task's goal."""

@@ -15,7 +15,7 @@ from mtirl.generator.gae import gae
 from mtirl.generator.policies import make_policy
 from mtirl.generator.ppo import ppo_update
 from mtirl.generator.trpo import trpo_step
-from mtirl.nets import mlp, state_features
+from mtirl.nets import UniqueRowsMLP, mlp, state_features, unique_row_groups
 from mtirl.optim import Adam
 
 
@@ -44,6 +44,12 @@ class GeneratorConfig:
         0, "full-batch Adam steps of behaviour cloning on the demonstrations before the first "
         "policy update (0 = none, the papers' setting)", ge=0)
     bc_init_lr: float = param(1e-3, "Adam learning rate of the behaviour-cloning warm start", gt=0.0)
+    absorbing_log_pi: Literal["zero", "entropy"] = param(
+        "zero", "log pi in the absorbing state, where no choice is made: zero (default) or minus "
+        "the policy's entropy there, the expected log pi of a step. With continuous actions log pi "
+        "is a density, positive for a narrow policy, and reward terms in log pi (S-GAIL's beta "
+        "log pi, AIRL's) then pay every step before the goal more than a step in the absorbing "
+        "state: entropy gives the absorbing state the same expected term")
     ppo_lr: float = param(3e-4, "PPO Adam learning rate", gt=0.0)
     ppo_clip: float = param(0.2, "PPO ratio clip", gt=0.0)
     ppo_epochs: int = param(4, "PPO epochs per batch", ge=1)
@@ -60,8 +66,12 @@ class ValueFunction(nn.Module):
         super().__init__()
         self.net = mlp(obs_dim + 1 + context_dim, hidden, 1, unique_rows=unique_rows)
 
+    def inputs(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """The network's input rows: concat(features(s), c)."""
+        return torch.cat([state_features(obs, absorbing), context], -1)
+
     def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([state_features(obs, absorbing), context], -1)).squeeze(-1)
+        return self.net(self.inputs(obs, absorbing, context)).squeeze(-1)
 
 
 class PolicyGradientLearner:
@@ -139,11 +149,25 @@ class PolicyGradientLearner:
         mb = n if cfg.value_minibatch <= 0 else min(cfg.value_minibatch, n)
         total = 0.0
         steps = 0
+        net = self.value.net
+        # finite-state suites: the batch's distinct inputs found once, each minibatch's values
+        # read from the network on those (the same loss and gradient, see UniqueRowsMLP)
+        groups = None
+        if isinstance(net, UniqueRowsMLP):
+            x = self.value.inputs(obs, absorbing, ctx)
+            groups = unique_row_groups(x)
+        if groups is not None:
+            first, inverse = groups
+            distinct = x.index_select(0, first)
         for _ in range(cfg.value_epochs):
             perm = torch.randperm(n, generator=self.rng)
             for start in range(0, n, mb):
                 idx = perm[start:start + mb]
-                loss = ((self.value(obs[idx], absorbing[idx], ctx[idx]) - y[idx]) ** 2).mean()
+                if groups is None:
+                    pred = self.value(obs[idx], absorbing[idx], ctx[idx])
+                else:
+                    pred = net.plain(distinct).squeeze(-1).index_select(0, inverse[idx])
+                loss = ((pred - y[idx]) ** 2).mean()
                 self.value_opt.zero_grad()
                 loss.backward()
                 self.value_opt.step()
@@ -153,7 +177,11 @@ class PolicyGradientLearner:
 
     def log_prob(self, obs: torch.Tensor, context: torch.Tensor, actions: torch.Tensor,
                  absorbing: torch.Tensor) -> torch.Tensor:
-        """log pi(a|s,c), defined as 0 in the absorbing state (no choice is made there)."""
+        """log pi(a|s,c); in the absorbing state (no choice is made there) 0, or with
+        ``absorbing_log_pi = entropy`` -H(pi(.|s,c)), the expected log pi."""
+        if self.config.absorbing_log_pi == "entropy":
+            dist = self.policy.distribution(obs, context)
+            return torch.where(absorbing, -dist.entropy(), dist.log_prob(actions))
         logp = self.policy.log_prob(obs, context, actions)
         return torch.where(absorbing, torch.zeros_like(logp), logp)
 

@@ -1,5 +1,6 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 from torch.distributions import Independent, Normal, kl_divergence
@@ -75,3 +76,26 @@ def test_trpo_step_keeps_kl_within_max_kl_and_improves(continuous):
     assert 0 < kl <= 0.01
     assert kl == pytest.approx(out["gen/kl"], rel=1e-4)
     assert gain > 0
+
+
+@pytest.mark.parametrize("continuous", [False, True])
+def test_absorbing_log_pi_is_zero_or_minus_the_entropy(continuous):
+    import gymnasium as gym
+
+    from mtirl.api import SuiteSpec, TaskSpec
+    from mtirl.generator import GeneratorConfig, PolicyGradientLearner
+
+    space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32) if continuous else gym.spaces.Discrete(3)
+    spec = SuiteSpec("toy", (TaskSpec("a", 0, (0, 0, 0)),),
+                     gym.spaces.Box(-1.0, 1.0, (4,), np.float32), space, horizon=5)
+    obs, ctx = torch.randn(6, 4), torch.ones(6, 1)
+    actions = torch.randn(6, 2) if continuous else torch.randint(3, (6,))
+    absorbing = torch.tensor([False, True, False, True, False, False])
+    zero = PolicyGradientLearner(spec, GeneratorConfig(), 1, seed=0)
+    ent = PolicyGradientLearner(spec, GeneratorConfig(absorbing_log_pi="entropy"), 1, seed=0)
+    ent.policy.load_state_dict(zero.policy.state_dict())
+    lz, le = zero.log_prob(obs, ctx, actions, absorbing), ent.log_prob(obs, ctx, actions, absorbing)
+    assert torch.equal(lz[absorbing], torch.zeros(2))
+    expected = -zero.policy.distribution(obs, ctx).entropy()
+    torch.testing.assert_close(le[absorbing], expected[absorbing])
+    torch.testing.assert_close(le[~absorbing], lz[~absorbing])

@@ -197,3 +197,19 @@ def test_rendered_episode_frames():
     # the start, steps 4, 8 and 12 (the last)
     assert frames.shape == (4, 32, 32, 3) and frames.dtype == np.uint8
     assert frames.std() > 0
+
+
+def test_position_scale_scales_observed_positions_and_the_expert_reads_them_back():
+    plain = SawyerTaskEnv(0, "mw-reach2")
+    scaled = SawyerTaskEnv(0, "mw-reach2", position_scale=10.0)
+    try:
+        o1, _ = plain.reset(seed=3)
+        o2, _ = scaled.reset(seed=3)
+        hand = [0, 1, 2, 18, 19, 20]
+        np.testing.assert_allclose(o2[hand], 10 * o1[hand], rtol=1e-6)
+        np.testing.assert_array_equal(o2[3], o1[3])  # the gripper opening is no position
+    finally:
+        plain.close()
+        scaled.close()
+    batch = expert_rollouts(MWReach2(SawyerConfig(horizon=100, position_scale=10.0)), 3, seed=1)
+    assert batch.success.all()

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext
-from mtirl.nets import UniqueRowsMLP, mlp, unique_row_groups
+from mtirl.nets import MIN_ROWS, UniqueRowsMLP, mlp, unique_row_groups
 from mtirl.runner import RunConfig, RunSpec, algorithm_context
 
 
@@ -27,15 +28,17 @@ def _pair(in_dim: int, out_dim: int) -> tuple[torch.nn.Sequential, torch.nn.Sequ
 
 
 def test_groups_are_exact_and_cover_every_row():
-    x = _one_hot_rows(500, 20)
+    x = _one_hot_rows(800, 20)
     first, inverse = unique_row_groups(x)
     assert torch.equal(x[first][inverse], x)
     assert len(first) == len(torch.unique(x, dim=0))
 
 
-def test_groups_refused_when_rows_do_not_repeat():
-    x = torch.randn(300, 7)
-    assert unique_row_groups(x) is None
+def test_groups_refused_when_rows_do_not_repeat_or_are_few():
+    assert unique_row_groups(torch.randn(3000, 7)) is None
+    few = _one_hot_rows(MIN_ROWS - 1, 5)
+    assert unique_row_groups(few) is None
+    assert unique_row_groups(few, min_rows=0) is not None
 
 
 def test_same_outputs_and_gradients_as_the_plain_mlp():
@@ -69,7 +72,8 @@ def test_second_order_gradients_match():
 
 
 def test_input_that_needs_its_gradient_takes_the_plain_pass():
-    x = _one_hot_rows(400, 10).requires_grad_(True)
+    x = _one_hot_rows(800, 10).requires_grad_(True)
+    assert unique_row_groups(x.detach()) is not None
     plain, unique = _pair(x.shape[1], 1)
     unique(x).sum().backward()
     g_unique = x.grad.clone()
@@ -79,7 +83,8 @@ def test_input_that_needs_its_gradient_takes_the_plain_pass():
 
 
 def test_batched_leading_dimensions_and_checkpoints():
-    x = _one_hot_rows(240, 12).reshape(20, 12, -1)
+    x = _one_hot_rows(800, 12).reshape(20, 40, -1)
+    assert unique_row_groups(x) is not None
     plain, unique = _pair(x.shape[-1], 2)
     torch.testing.assert_close(unique(x), plain(x), rtol=1e-6, atol=1e-7)
     assert list(unique.state_dict()) == list(plain.state_dict())
@@ -105,3 +110,35 @@ def test_continuous_suites_keep_the_plain_mlp():
     algo = registry.load_algorithm("sgail")(AlgorithmContext(suite.spec, 0, 10),
                                             registry.load_algorithm("sgail").Config())
     assert not isinstance(algo.learner.policy.net, UniqueRowsMLP)
+
+
+def test_value_regression_on_distinct_rows_matches_the_plain_one():
+    """The learner's value regression reads each minibatch from the distinct rows: same
+    parameters after the regression as the plain per-row regression, up to summation order."""
+    import dataclasses
+
+    import numpy as np
+
+    from mtirl.generator import GeneratorConfig, PolicyGradientLearner
+    from mtirl.rollout import collect
+
+    suite = registry.load_suite("grid2")()
+    env = suite.make_env(32, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids))
+    context = torch.nn.functional.one_hot(task, 2).float()
+    learners = []
+    for finite in (True, False):
+        torch.manual_seed(0)
+        spec = dataclasses.replace(suite.spec, finite_states=finite)
+        learners.append(PolicyGradientLearner(spec, GeneratorConfig(value_minibatch=256), 2, seed=0))
+    unique, plain = learners
+    assert isinstance(unique.value.net, UniqueRowsMLP)
+    plain.value.load_state_dict(unique.value.state_dict())
+    batch = collect(env, plain.policy, context, horizon=suite.spec.horizon, terminal="absorbing",
+                    deterministic=False, generator=torch.Generator().manual_seed(1), seed=1)
+    targets = torch.randn(batch.valid.shape, generator=torch.Generator().manual_seed(2))
+    m_unique = unique._update_value(batch, targets)
+    m_plain = plain._update_value(batch, targets)
+    assert m_unique["gen/value_loss"] == pytest.approx(m_plain["gen/value_loss"], rel=1e-4)
+    for a, b in zip(unique.value.parameters(), plain.value.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
