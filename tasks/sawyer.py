@@ -393,8 +393,9 @@ class SawyerSuite(Suite):
     algo_defaults: ClassVar[Mapping[str, str]] = {"generator.absorbing_log_pi": "entropy"}
     """Episodes end at the first success here, and the policy is a density over 4 continuous
     actions: with log pi = 0 in the absorbing state, S-GAIL's reward f - (1 - beta) log pi paid
-    every step before the goal about 4 more than a step after it (measured on a trained
-    mw-reach2 policy), a premium on not finishing; minus the entropy removes it."""
+    every step before the goal about beta x (-H) = 3.7 more on average than a step after it (at
+    the width of a trained mw-reach2 policy), a premium on not finishing; minus the entropy
+    there gives both the same expected term."""
     target_radius: ClassVar[float] = 0.05
 
     def __init__(self, config: SawyerConfig | None = None) -> None:
