@@ -234,9 +234,8 @@ def main() -> None:
                    + (f" --suites {args.suites}" if args.suites != ",".join(SUITES) else ""),
         "matmul_gflops": {"1 thread": matmul_gflops(1, args.repeats),
                           "2 threads": matmul_gflops(2, args.repeats)},
-        "suites": {}}
+        "suites": dict(kept)}
     print(result["matmul_gflops"], flush=True)
-    result["suites"] = dict(kept)
     bare: dict[str, dict[str, Any]] = {}
     for name in suites:
         row: dict[str, Any] = {}

@@ -77,10 +77,9 @@ def peer_run(case: dict[str, Any], algo: str, seed: int, demos: Path, out: Path)
     r = json.loads(result.read_text())
     held, first = r["held"], r["first_bar"]
     return {"side": "imitation", "algo": algo, "seed": seed,
-            "held": {"env_steps": held["env_steps"], "wall_time": held["train_wall"],
-                     "train_wall": held["train_wall"]} if held else None,
-            "first": {"env_steps": first["env_steps"], "wall_time": first["train_wall"],
-                      "train_wall": first["train_wall"]} if first else None,
+            # the peer's wall_time is its training time: its evaluations are not in it
+            "held": {"env_steps": held["env_steps"], "wall_time": held["train_wall"]} if held else None,
+            "first": {"env_steps": first["env_steps"], "wall_time": first["train_wall"]} if first else None,
             "best_success": r["best_success"], "env_steps": r["total_env_steps"],
             "wall_time": r["train_wall_s"], "throughput": r["steps_per_second"],
             "hyper_parameters": r["preset"], "versions": r["versions"]}

@@ -221,7 +221,7 @@ class SawyerTaskEnv(gym.Env):
         self.task = int(task)
         self.horizon = int(horizon)
         self.terminate_on_success = bool(terminate_on_success)
-        self._scale = observation_scale(position_scale) if position_scale != 1.0 else None
+        self._scale = observation_scale(position_scale)  # x * 1.0 is x: metres stay bit-exact
         self.render_mode = render_mode
         self.camera = camera
         cls = _environment_class(self.spec_task.env_name)
@@ -272,8 +272,7 @@ class SawyerTaskEnv(gym.Env):
         return self._obs(raw), {"success": False, "position": self._point(raw)}
 
     def _obs(self, raw: np.ndarray) -> np.ndarray:
-        obs = raw[:OBS_DIM] if self._scale is None else raw[:OBS_DIM] * self._scale
-        return obs.astype(np.float32)
+        return (raw[:OBS_DIM] * self._scale).astype(np.float32)
 
     def step(self, action):
         a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)

@@ -152,10 +152,8 @@ class PolicyGradientLearner:
         net = self.value.net
         # finite-state suites: the batch's distinct inputs found once, each minibatch's values
         # read from the network on those (the same loss and gradient, see UniqueRowsMLP)
-        groups = None
-        if isinstance(net, UniqueRowsMLP):
-            x = self.value.inputs(obs, absorbing, ctx)
-            groups = unique_row_groups(x)
+        x = self.value.inputs(obs, absorbing, ctx) if isinstance(net, UniqueRowsMLP) else None
+        groups = None if x is None else unique_row_groups(x)
         if groups is not None:
             first, inverse = groups
             distinct = x.index_select(0, first)
@@ -179,11 +177,10 @@ class PolicyGradientLearner:
                  absorbing: torch.Tensor) -> torch.Tensor:
         """log pi(a|s,c); in the absorbing state (no choice is made there) 0, or with
         ``absorbing_log_pi = entropy`` -H(pi(.|s,c)), the expected log pi."""
-        if self.config.absorbing_log_pi == "entropy":
-            dist = self.policy.distribution(obs, context)
-            return torch.where(absorbing, -dist.entropy(), dist.log_prob(actions))
-        logp = self.policy.log_prob(obs, context, actions)
-        return torch.where(absorbing, torch.zeros_like(logp), logp)
+        dist = self.policy.distribution(obs, context)
+        logp = dist.log_prob(actions)
+        fill = -dist.entropy() if self.config.absorbing_log_pi == "entropy" else torch.zeros_like(logp)
+        return torch.where(absorbing, fill, logp)
 
     def state_dict(self) -> dict[str, Any]:
         state = {"policy": self.policy.state_dict(), "value": self.value.state_dict(),

@@ -19,10 +19,14 @@ def _one_hot_rows(n: int, cells: int, seed: int = 0) -> torch.Tensor:
     return x
 
 
-def _pair(in_dim: int, out_dim: int) -> tuple[torch.nn.Sequential, torch.nn.Sequential]:
+def _pair(in_dim: int, out_dim: int, dtype: torch.dtype = torch.float32
+          ) -> tuple[torch.nn.Sequential, torch.nn.Sequential]:
+    """A plain and a distinct-row MLP with the same parameters. The gradient tests run in
+    float64, so that the two summation orders agree far below their tolerances (in float32 a sum
+    over 800 rows already differs by about 1e-6 between orders)."""
     torch.manual_seed(3)
-    plain = mlp(in_dim, (32, 32), out_dim)
-    unique = mlp(in_dim, (32, 32), out_dim, unique_rows=True)
+    plain = mlp(in_dim, (32, 32), out_dim).to(dtype)
+    unique = mlp(in_dim, (32, 32), out_dim, unique_rows=True).to(dtype)
     unique.load_state_dict(plain.state_dict())
     return plain, unique
 
@@ -42,9 +46,9 @@ def test_groups_refused_when_rows_do_not_repeat_or_are_few():
 
 
 def test_same_outputs_and_gradients_as_the_plain_mlp():
-    x = _one_hot_rows(800, 30)
-    weights = torch.randn(800, 4)
-    plain, unique = _pair(x.shape[1], 4)
+    x = _one_hot_rows(800, 30).double()
+    weights = torch.randn(800, 4, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    plain, unique = _pair(x.shape[1], 4, torch.float64)
     assert isinstance(unique, UniqueRowsMLP) and not isinstance(plain, UniqueRowsMLP)
     y_plain, y_unique = plain(x), unique(x)
     torch.testing.assert_close(y_unique, y_plain, rtol=1e-6, atol=1e-7)
@@ -56,8 +60,8 @@ def test_same_outputs_and_gradients_as_the_plain_mlp():
 
 def test_second_order_gradients_match():
     """TRPO's Fisher-vector product differentiates through a gradient."""
-    x = _one_hot_rows(600, 25, seed=1)
-    plain, unique = _pair(x.shape[1], 3)
+    x = _one_hot_rows(600, 25, seed=1).double()
+    plain, unique = _pair(x.shape[1], 3, torch.float64)
 
     def hvp(net):
         logp = torch.log_softmax(net(x), -1)
