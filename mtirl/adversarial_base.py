@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -48,7 +49,7 @@ from mtirl.api import (
 )
 from mtirl.config import param
 from mtirl.generator import GeneratorConfig, PolicyGradientLearner
-from mtirl.nets import encode_actions, mlp, state_features
+from mtirl.nets import encode_actions, forward_from, mlp, state_features
 from mtirl.optim import Adam
 
 
@@ -90,6 +91,7 @@ class AdversarialImitation(Algorithm):
         self.disc_opt = Adam(self.disc.parameters(), lr=config.disc_lr)
         self.rng = torch.Generator().manual_seed(setup.seed + 104729)
         self.iteration = 0
+        self._expert_steps: tuple[weakref.ref, torch.Tensor, Steps] | None = None
 
     # -- hooks: the discriminator's form ----------------------------------------------------
     @property
@@ -129,7 +131,12 @@ class AdversarialImitation(Algorithm):
         f(s, a, s') = g + gamma h(s') - h(s))."""
         if self.shaped:
             return self.disc(steps)
-        return self.disc(self.disc_input(steps)).squeeze(-1)
+        fields = tuple(getattr(steps, k.name) for k in dataclasses.fields(steps))
+        return forward_from(self.disc, self._disc_input_of, *fields).squeeze(-1)
+
+    def _disc_input_of(self, *fields: torch.Tensor) -> torch.Tensor:
+        """:meth:`disc_input` of the steps made of these fields (for :func:`forward_from`)."""
+        return self.disc_input(Steps(*fields))
 
     def recovered_reward(self, steps: Steps) -> torch.Tensor:
         """The reward this method recovers, [B]: f itself, or g(s, c) for the shaped form (its
@@ -176,7 +183,9 @@ class AdversarialImitation(Algorithm):
         """One Adam step on the negated objective E_E[log D] + E_G[log(1 - D)] (+ penalty), on
         minibatches when ``disc_minibatch`` is set; returns the loss."""
         ie, ig = self._sample(len(expert)), self._sample(len(generated))
-        se, sg = expert.take(ie), generated.take(ig)
+        # the whole batch is the batch itself (its networks' inputs are then built once)
+        se = expert if isinstance(ie, slice) else expert.take(ie)
+        sg = generated if isinstance(ig, slice) else generated.take(ig)
         loss = discriminator_loss(self.logit(self.f(se), se, log_pi_expert[ie]),
                                   self.logit(self.f(sg), sg, log_pi_generated[ig]))
         penalty = self.disc_penalty(se, sg)
@@ -211,11 +220,11 @@ class AdversarialImitation(Algorithm):
         return rewards, metrics
 
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
-        expert = expert.with_context(self.expert_context(expert))
+        context = self.expert_context(expert)
         metrics: dict[str, float] = {}
         if self.iteration == 0:
-            metrics |= self.learner.pretrain(expert)
-        e, g = expert.flat(), generated.flat()
+            metrics |= self.learner.pretrain(expert.with_context(context))
+        e, g = self.expert_steps(expert, context), generated.flat()
         with torch.no_grad():
             dlogpi_e, dlogpi_g = self.disc_log_pi(e), self.disc_log_pi(g)
         for _ in range(self.config.disc_steps):
@@ -223,9 +232,20 @@ class AdversarialImitation(Algorithm):
         metrics |= self.extra_update(g)
         rewards, disc_metrics = self.generator_rewards(generated, e, g, dlogpi_e, dlogpi_g)
         metrics |= {"disc/loss": loss.item()} | disc_metrics | self.schedule_metrics()
-        metrics |= self.learner.update(generated, rewards)
+        metrics |= self.learner.update(generated, rewards, valid_steps=g)
         self.iteration += 1
         return metrics
+
+    def expert_steps(self, expert: Trajectories, context: torch.Tensor) -> Steps:
+        """``expert.with_context(context).flat()``, kept while the same demonstrations come
+        with equal contexts (every iteration, for a task one-hot): the same Steps object, whose
+        networks' inputs :func:`~mtirl.nets.forward_from` then builds and groups once."""
+        kept = self._expert_steps
+        if kept is not None and kept[0]() is expert and torch.equal(kept[1], context):
+            return kept[2]
+        steps = expert.with_context(context).flat()
+        self._expert_steps = (weakref.ref(expert), context, steps)
+        return steps
 
     def _sample(self, n: int) -> torch.Tensor | slice:
         k = self.config.disc_minibatch
@@ -318,11 +338,11 @@ class ShapedDiscriminator(nn.Module):
 
     def g(self, steps: Steps) -> torch.Tensor:
         """The state-only reward g(s, c) [B]."""
-        return self.g_net(self._x(steps.obs, steps.absorbing, steps.context)).squeeze(-1)
+        return forward_from(self.g_net, self._x, steps.obs, steps.absorbing, steps.context).squeeze(-1)
 
     def h(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """The shaping potential h(s, c) [B]."""
-        return self.h_net(self._x(obs, absorbing, context)).squeeze(-1)
+        return forward_from(self.h_net, self._x, obs, absorbing, context).squeeze(-1)
 
     def forward(self, steps: Steps) -> torch.Tensor:
         h_next = self.h(steps.next_obs, steps.next_absorbing, steps.context)

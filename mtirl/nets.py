@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import weakref
+from collections.abc import Callable, Sequence
 
 import torch
 from torch import nn
@@ -45,11 +46,14 @@ class UniqueRowsMLP(nn.Sequential):
     keys are those of the plain MLP, so checkpoints load either way.
 
     A caller that evaluates many subsets of one fixed input (minibatches of a regression) groups
-    it once with :func:`unique_row_groups` and runs :meth:`plain` on the distinct rows.
+    it once with :func:`unique_row_groups` and runs :meth:`plain` on the distinct rows; one that
+    evaluates the network on the same batch many times (the discriminator's steps, TRPO's
+    surrogate and line search) calls it through :func:`forward_from`, which builds and groups
+    the input once per batch.
     """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        groups = None if x.requires_grad or x.dim() < 2 else unique_row_groups(x.detach())
+        groups = None if x.requires_grad or x.dim() < 2 else unique_row_groups(x)
         if groups is None:
             return super().forward(x)
         first, inverse = groups
@@ -60,6 +64,78 @@ class UniqueRowsMLP(nn.Sequential):
     def plain(self, x: torch.Tensor) -> torch.Tensor:
         """The layers on every row of `x`, without grouping."""
         return super().forward(x)
+
+
+def forward_from(net: nn.Module, build: Callable[..., torch.Tensor], *sources: torch.Tensor
+                 ) -> torch.Tensor:
+    """``net(build(*sources))``, where `build` makes the network's input rows from the batch's
+    tensors (`sources`: observations, actions, contexts).
+
+    For a :class:`UniqueRowsMLP` the built input's distinct rows and the map back to every row
+    are remembered for as long as these very source tensors live unmodified (the same objects,
+    the same version counters), so a network evaluated again on the same batch neither builds
+    its input nor groups it again: the result is the one ``net(build(*sources))`` gives, to
+    the bit. `build` must be a function or bound method (its identity is part of the key) and a
+    pure function of the sources. Any other network, and sources that require gradients, take
+    the plain call.
+    """
+    if not isinstance(net, UniqueRowsMLP) or any(s.requires_grad for s in sources):
+        return net(build(*sources))
+    # the key holds no object strongly (a bound method's instance and the network are
+    # checked through weak references), so remembering keeps nothing alive
+    owner = getattr(build, "__self__", None)
+    key = (id(net), getattr(build, "__func__", build), id(owner), *map(id, sources))
+    entry = _MEMO.get(key)
+    if entry is not None and not entry.matches(net, owner, sources):
+        entry = None
+    if entry is None:
+        x = build(*sources)
+        if x.requires_grad or x.dim() < 2:
+            return net(x)
+        try:
+            entry = _RowsMemo(net, owner, sources, x, key)
+        except TypeError:  # an owner without weak references: nothing is remembered
+            return net(x)
+    if entry.groups is None:
+        return net.plain(build(*sources))
+    out = net.plain(entry.distinct).index_select(0, entry.groups[1])
+    return out.reshape(*entry.lead, out.shape[-1])
+
+
+class _RowsMemo:
+    """One remembered grouping of :func:`forward_from`; dropped when a source tensor dies."""
+
+    __slots__ = ("net", "owner", "refs", "versions", "groups", "distinct", "lead", "__weakref__")
+
+    def __init__(self, net: nn.Module, owner: object | None, sources: Sequence[torch.Tensor],
+                 x: torch.Tensor, key: tuple) -> None:
+        def drop(_ref: weakref.ref, key: tuple = key, me: weakref.ref = weakref.ref(self)) -> None:
+            entry = me()
+            if entry is not None and _MEMO.get(key) is entry:
+                del _MEMO[key]
+
+        self.net = weakref.ref(net, drop)
+        self.owner = None if owner is None else weakref.ref(owner, drop)
+        self.refs = tuple(weakref.ref(s, drop) for s in sources)
+        self.versions = tuple(s._version for s in sources)
+        self.groups = unique_row_groups(x)
+        flat = x.reshape(-1, x.shape[-1])
+        self.distinct = None if self.groups is None else flat.index_select(0, self.groups[0])
+        self.lead = x.shape[:-1]
+        while len(_MEMO) >= _MEMO_SIZE:
+            del _MEMO[next(iter(_MEMO))]
+        _MEMO[key] = self
+
+    def matches(self, net: nn.Module, owner: object | None, sources: Sequence[torch.Tensor]) -> bool:
+        return (self.net() is net and (self.owner is None) == (owner is None)
+                and (owner is None or self.owner() is owner)
+                and all(r() is s for r, s in zip(self.refs, sources))
+                and self.versions == tuple(s._version for s in sources))
+
+
+_MEMO: dict[tuple, _RowsMemo] = {}
+_MEMO_SIZE = 64
+"""Most groupings :func:`forward_from` remembers (the oldest goes first)."""
 
 
 MIN_ROWS = 512

@@ -41,6 +41,11 @@ class Adam:
     @torch.no_grad()
     def step(self) -> None:
         beta1, beta2 = self.betas
+        live = [i for i, p in enumerate(self.params) if p.grad is not None]
+        if live and all(i in self.state for i in live) and len(
+                {self.state[i]["step"] for i in live}) == 1:
+            self._step_together(live)
+            return
         for i, p in enumerate(self.params):
             grad = p.grad
             if grad is None:
@@ -60,6 +65,30 @@ class Adam:
             bias_correction2_sqrt = (1 - beta2**step) ** 0.5
             denom = (exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(self.eps)
             p.addcdiv_(exp_avg, denom, value=-step_size)
+
+    def _step_together(self, live: list[int]) -> None:
+        """The same operations on every tensor at once (torch's ``_foreach`` ops, which on the
+        CPU apply the single-tensor kernels tensor by tensor): one call per operation instead
+        of one per tensor. Used when every tensor with a gradient has taken the same number of
+        steps, as it does in every update here."""
+        beta1, beta2 = self.betas
+        params = [self.params[i] for i in live]
+        grads = [p.grad for p in params]
+        states = [self.state[i] for i in live]
+        for s in states:
+            s["step"] += 1.0
+        step = states[0]["step"]
+        exp_avgs = [s["exp_avg"] for s in states]
+        exp_avg_sqs = [s["exp_avg_sq"] for s in states]
+        torch._foreach_lerp_(exp_avgs, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sqs, beta2)
+        torch._foreach_addcmul_(exp_avg_sqs, grads, grads, value=1 - beta2)
+        step_size = self.lr / (1 - beta1**step)
+        bias_correction2_sqrt = (1 - beta2**step) ** 0.5
+        denoms = torch._foreach_sqrt(exp_avg_sqs)
+        torch._foreach_div_(denoms, bias_correction2_sqrt)
+        torch._foreach_add_(denoms, self.eps)
+        torch._foreach_addcdiv_(params, exp_avgs, denoms, value=-step_size)
 
     def state_dict(self) -> dict[str, Any]:
         """torch.optim.Adam's layout: per-parameter ``step`` (a float32 tensor), ``exp_avg``,

@@ -224,6 +224,8 @@ class Recorder:
         self._started = False
         self.rec.send_recording_name(run_name)
         self.rec.log("run", rr.TextDocument(run_name), static=True)
+        if has_values:
+            _plotting()  # matplotlib's import (about 0.5 s) is set-up, not the first evaluation
         if scene is not None:
             self._log_scene(scene)
 
@@ -341,12 +343,19 @@ def _pale(color: Sequence[int], amount: float = 0.65) -> tuple[int, int, int]:
     return tuple(int(v) for v in (1 - amount) * np.asarray(color) + amount * grey)
 
 
-def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str) -> np.ndarray:
-    """uint8 RGB [H, W, 3]: `grid` [h, w] in viridis on [lo, hi], masked cells grey, with a
-    labelled colour bar and `title` (drawn by matplotlib, off screen)."""
+def _plotting() -> tuple[Any, Any, Any]:
+    """(matplotlib, FigureCanvasAgg, Figure), imported on first use."""
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+
+    return matplotlib, FigureCanvasAgg, Figure
+
+
+def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str) -> np.ndarray:
+    """uint8 RGB [H, W, 3]: `grid` [h, w] in viridis on [lo, hi], masked cells grey, with a
+    labelled colour bar and `title` (drawn by matplotlib, off screen)."""
+    matplotlib, FigureCanvasAgg, Figure = _plotting()
 
     h, w = mask.shape
     fig = Figure(figsize=(3.6 * max(w / h, 0.6) + 0.9, 3.6), dpi=100)

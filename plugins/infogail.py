@@ -26,7 +26,7 @@ from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, Step
 from mtirl.adversarial_math import categorical_posterior_log_prob, gail_reward
 from mtirl.api import AlgorithmContext, Trajectories
 from mtirl.config import param
-from mtirl.nets import encode_actions, mlp, state_features
+from mtirl.nets import encode_actions, forward_from, mlp, state_features
 from mtirl.optim import Adam
 
 
@@ -75,9 +75,11 @@ class InfoGAIL(AdversarialImitation):
         return self.context(expert.task)  # unused by D; drawn so that no label leaks
 
     def q_logits(self, steps: Steps) -> torch.Tensor:
-        x = torch.cat([state_features(steps.obs, steps.absorbing),
-                       encode_actions(self.spec, steps.actions, steps.absorbing)], -1)
-        return self.q(x)
+        return forward_from(self.q, self._q_input, steps.obs, steps.absorbing, steps.actions)
+
+    def _q_input(self, obs: torch.Tensor, absorbing: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """The posterior's input rows: features(s), action encoding."""
+        return torch.cat([state_features(obs, absorbing), encode_actions(self.spec, actions, absorbing)], -1)
 
     def logit(self, f, steps, log_pi):
         return f

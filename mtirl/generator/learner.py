@@ -9,13 +9,13 @@ from typing import Any, Literal
 import torch
 from torch import nn
 
-from mtirl.api import SuiteSpec, Trajectories
+from mtirl.api import Steps, SuiteSpec, Trajectories
 from mtirl.config import param
 from mtirl.generator.gae import gae
 from mtirl.generator.policies import make_policy
 from mtirl.generator.ppo import ppo_update
 from mtirl.generator.trpo import trpo_step
-from mtirl.nets import UniqueRowsMLP, mlp, state_features, unique_row_groups
+from mtirl.nets import UniqueRowsMLP, forward_from, mlp, state_features, unique_row_groups
 from mtirl.optim import Adam
 
 
@@ -71,7 +71,7 @@ class ValueFunction(nn.Module):
         return torch.cat([state_features(obs, absorbing), context], -1)
 
     def forward(self, obs: torch.Tensor, absorbing: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.net(self.inputs(obs, absorbing, context)).squeeze(-1)
+        return forward_from(self.net, self.inputs, obs, absorbing, context).squeeze(-1)
 
 
 class PolicyGradientLearner:
@@ -93,14 +93,17 @@ class PolicyGradientLearner:
         ctx = batch.context.unsqueeze(0).expand(batch.obs.shape[0], -1, -1)
         return self.value(batch.obs, batch.absorbing, ctx)
 
-    def update(self, batch: Trajectories, rewards: torch.Tensor) -> dict[str, float]:
+    def update(self, batch: Trajectories, rewards: torch.Tensor, *,
+               valid_steps: Steps | None = None) -> dict[str, float]:
         """Advantages from the current V_phi (A = R + gamma V(s') - V(s), GAE-lambda), then a
-        value regression and one policy step. `rewards` is [T, N]."""
+        value regression and one policy step. `rewards` is [T, N]; `valid_steps`, if given, is
+        ``batch.flat()`` already made."""
         cfg = self.config
         with torch.no_grad():
             values = self.values(batch)
         adv, returns = gae(rewards, values, batch.done, batch.valid, cfg.gamma, cfg.gae_lambda)
-        metrics = self._update_value(batch, returns if cfg.value_target == "return" else rewards)
+        metrics = self._update_value(batch, returns if cfg.value_target == "return" else rewards,
+                                     valid_steps)
 
         acted = batch.acted
         steps = batch.flat(acted)
@@ -139,10 +142,11 @@ class PolicyGradientLearner:
             opt.step()
         return {"gen/bc_init_loss": loss.item()}
 
-    def _update_value(self, batch: Trajectories, targets: torch.Tensor) -> dict[str, float]:
+    def _update_value(self, batch: Trajectories, targets: torch.Tensor,
+                      valid_steps: Steps | None = None) -> dict[str, float]:
         cfg = self.config
         valid = batch.valid
-        steps = batch.flat(valid)
+        steps = batch.flat(valid) if valid_steps is None else valid_steps
         obs, absorbing, ctx = steps.obs, steps.absorbing, steps.context
         y = targets[valid]
         n = y.shape[0]

@@ -10,7 +10,12 @@ from torch import nn
 from torch.distributions import Categorical, Distribution, Independent, Normal
 
 from mtirl.api import SuiteSpec
-from mtirl.nets import mlp
+from mtirl.nets import forward_from, mlp
+
+
+def policy_input(obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    """The policy network's input rows: concat(s, c)."""
+    return torch.cat([obs, context], dim=-1)
 
 
 class ConditionedPolicy(nn.Module):
@@ -37,14 +42,14 @@ class CategoricalPolicy(ConditionedPolicy):
         self.net = mlp(obs_dim + context_dim, hidden, n_actions, unique_rows=unique_rows)
 
     def logits(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, context], dim=-1))
+        return forward_from(self.net, policy_input, obs, context)
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Categorical:
         return Categorical(logits=self.logits(obs, context))
 
     @torch.no_grad()
     def act(self, obs, context, *, deterministic, generator=None):
-        logits = self.logits(obs, context)
+        logits = self.net(policy_input(obs, context))
         if deterministic:
             return logits.argmax(-1)
         probs = torch.softmax(logits, -1)
@@ -65,12 +70,12 @@ class GaussianPolicy(ConditionedPolicy):
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Independent:
-        mean = self.net(torch.cat([obs, context], dim=-1))
+        mean = forward_from(self.net, policy_input, obs, context)
         return Independent(Normal(mean, self.log_std.exp().expand_as(mean)), 1)
 
     @torch.no_grad()
     def act(self, obs, context, *, deterministic, generator=None):
-        mean = self.net(torch.cat([obs, context], dim=-1))
+        mean = self.net(policy_input(obs, context))
         if deterministic:
             return mean
         noise = torch.randn(mean.shape, generator=generator)

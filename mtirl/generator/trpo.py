@@ -68,9 +68,10 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
 
     if 0 < fvp_samples < obs.shape[0]:
         idx = torch.randperm(obs.shape[0], generator=generator)[:fvp_samples]
+        sub_obs, sub_context = obs[idx], context[idx]
         with torch.no_grad():
-            sub_old = policy.distribution(obs[idx], context[idx])
-        kl = kl_divergence(sub_old, policy.distribution(obs[idx], context[idx])).mean()
+            sub_old = policy.distribution(sub_obs, sub_context)
+        kl = kl_divergence(sub_old, policy.distribution(sub_obs, sub_context)).mean()
     else:
         kl = mean_kl()
     grad_kl = parameters_to_vector(torch.autograd.grad(kl, params, create_graph=True))

@@ -72,3 +72,21 @@ def test_skips_parameters_without_gradient_and_refuses_foreign_state() -> None:
         assert "parameters" in str(exc)
     else:
         raise AssertionError("a state for another network was accepted")
+
+
+def test_tensors_with_different_step_counts_match_torch_adam() -> None:
+    """After some tensors missed a step (no gradient), each keeps its own count, as in torch."""
+    ours_net, torch_net = _pair(seed=4)
+    ours, theirs = Adam(ours_net.parameters(), lr=1e-2), torch.optim.Adam(torch_net.parameters(), lr=1e-2)
+    gen = torch.Generator().manual_seed(6)
+    for step in range(12):
+        x = torch.randn(32, 7, generator=gen)
+        for net, opt in ((ours_net, ours), (torch_net, theirs)):
+            opt.zero_grad()
+            # the first three steps train only the last layer
+            out = net[-1](net[:-1](x).detach()) if step < 3 else net(x)
+            out.square().mean().backward()
+            opt.step()
+    for a, b in zip(ours_net.parameters(), torch_net.parameters()):
+        assert torch.equal(a, b)
+    assert {s["step"] for s in ours.state.values()} == {9.0, 12.0}

@@ -35,7 +35,7 @@ def test_generator_reward_is_f_minus_one_minus_beta_log_pi(setup, monkeypatch):
     gen = batch_for(suite, algo)
     seen = {}
 
-    def capture(batch, rewards):
+    def capture(batch, rewards, **_):
         seen["r"] = rewards
         return {}
 

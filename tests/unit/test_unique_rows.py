@@ -7,7 +7,8 @@ import torch
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext
-from mtirl.nets import MIN_ROWS, UniqueRowsMLP, mlp, unique_row_groups
+from mtirl import nets
+from mtirl.nets import MIN_ROWS, UniqueRowsMLP, forward_from, mlp, unique_row_groups
 from mtirl.runner import RunConfig, RunSpec, algorithm_context
 
 
@@ -43,6 +44,63 @@ def test_groups_refused_when_rows_do_not_repeat_or_are_few():
     few = _one_hot_rows(MIN_ROWS - 1, 5)
     assert unique_row_groups(few) is None
     assert unique_row_groups(few, min_rows=0) is not None
+
+
+def _halves(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    return torch.cat([a, b], -1)
+
+
+def test_forward_from_remembers_the_grouping_for_the_same_unchanged_sources():
+    x = _one_hot_rows(800, 30)
+    a, b = x[:, :16].clone(), x[:, 16:].clone()
+    plain, unique = _pair(x.shape[1], 3)
+    calls = []
+
+    def build(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        calls.append(1)
+        return _halves(u, v)
+
+    first = forward_from(unique, build, a, b)
+    again = forward_from(unique, build, a, b)
+    assert len(calls) == 1  # built and grouped once
+    assert torch.equal(first, again) and torch.equal(first, unique(x))
+    torch.testing.assert_close(first, plain(x), rtol=1e-5, atol=1e-6)
+    # a trained network on the remembered rows: the new parameters' outputs, not the old ones
+    with torch.no_grad():
+        for p in unique.parameters():
+            p.mul_(1.5)
+    assert torch.equal(forward_from(unique, build, a, b), unique(x)) and len(calls) == 1
+    # a source changed in place is built again
+    b[:5] = 0.0
+    changed = forward_from(unique, build, a, b)
+    assert len(calls) == 2 and torch.equal(changed, unique(_halves(a, b)))
+    # other tensors with the same values are other sources; a dead source's entry is dropped
+    before = len(nets._MEMO)
+    c = b.clone()
+    forward_from(unique, build, a, c)
+    assert len(calls) == 3 and len(nets._MEMO) == before + 1
+    del c
+    assert len(nets._MEMO) == before
+
+
+def test_forward_from_keeps_gradients_and_the_plain_paths():
+    x = _one_hot_rows(800, 30).double()
+    a, b = x[:, :10].clone(), x[:, 10:].clone()
+    weights = torch.randn(800, 2, generator=torch.Generator().manual_seed(5), dtype=torch.float64)
+    plain, unique = _pair(x.shape[1], 2, torch.float64)
+    for _ in range(2):  # the second pass reads the remembered rows
+        for p in (*plain.parameters(), *unique.parameters()):
+            p.grad = None
+        (plain(x) * weights).sum().backward()
+        (forward_from(unique, _halves, a, b) * weights).sum().backward()
+        for p, u in zip(plain.parameters(), unique.parameters()):
+            torch.testing.assert_close(u.grad, p.grad, rtol=1e-5, atol=1e-6)
+    # a plain network, and a source that needs its gradient, are called directly
+    assert torch.equal(forward_from(plain, _halves, a, b), plain(x))
+    a.requires_grad_(True)
+    y = forward_from(unique, _halves, a, b)
+    (y * weights).sum().backward()
+    assert a.grad is not None and a.grad.abs().sum() > 0
 
 
 def test_same_outputs_and_gradients_as_the_plain_mlp():
@@ -146,3 +204,46 @@ def test_value_regression_on_distinct_rows_matches_the_plain_one():
     assert m_unique["gen/value_loss"] == pytest.approx(m_plain["gen/value_loss"], rel=1e-4)
     for a, b in zip(unique.value.parameters(), plain.value.parameters()):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_an_update_reuses_the_demonstrations_steps_and_their_groupings(monkeypatch):
+    """The same demonstrations with the same contexts give the same flat Steps every update;
+    other contexts give new ones. Within an update each batch's network inputs are grouped
+    once, not once per pass (5 discriminator steps, TRPO's line search, ...)."""
+    import numpy as np
+
+    from mtirl.demos import get_demos
+    from mtirl.rollout import collect
+
+    suite = registry.load_suite("grid2")()
+    spec = RunSpec("sgail", "grid2", 0, RunConfig(), registry.load_algorithm("sgail").Config(),
+                   suite.config)
+    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
+    demos, _ = get_demos(suite, 30, 0, "absorbing")
+    ctx = algo.expert_context(demos)
+    first = algo.expert_steps(demos, ctx)
+    assert algo.expert_steps(demos, ctx.clone()) is first
+    assert algo.expert_steps(demos, 1.0 - ctx) is not first
+    env = suite.make_env(64, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids))
+    groupings = []
+    original = nets.unique_row_groups
+    monkeypatch.setattr(nets, "unique_row_groups", lambda x, *a: groupings.append(x.shape) or original(x, *a))
+    for it in range(2):
+        batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                        terminal="absorbing", deterministic=False,
+                        generator=torch.Generator().manual_seed(it), seed=it)
+        groupings.clear()
+        algo.update(demos, batch)
+        # disc(e), disc(g), policy(e), policy(g), value(every step), policy(acting steps),
+        # TRPO's Fisher sample (the value regression groups its batch itself); the
+        # demonstrations' two only in the first update. Grouping at every pass made it 24.
+        assert len(groupings) <= (7 if it == 0 else 5), groupings
+    # what is remembered keeps neither the algorithm nor its batches alive
+    import gc
+    import weakref
+
+    gone = weakref.ref(algo)
+    del algo, batch, first
+    gc.collect()
+    assert gone() is None
