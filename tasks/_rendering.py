@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import gc
 import os
+import sys
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -31,6 +33,30 @@ class EpisodeRenderer:
             return None
         if os.environ.get("MUJOCO_GL", "").lower() in _DISABLED:
             return self._fail(f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
+        # A renderer that fails half-built (no libOSMesa behind MUJOCO_GL=osmesa with PyOpenGL
+        # 4, which defers the missing library to the first call) leaves objects whose
+        # destructors raise (mujoco's GLContext, gymnasium's viewer); Python would print each
+        # as an "Exception ignored" traceback. They are held back while the episode is drawn,
+        # dropped if it failed and passed on if it did not.
+        held: list[Any] = []
+        hook = sys.unraisablehook
+        sys.unraisablehook = held.append
+        try:
+            frames, why = self._draw(make_env, policy, context, seed, horizon, stride)
+            if why is not None:
+                gc.collect()
+        finally:
+            sys.unraisablehook = hook
+        if why is not None:
+            return self._fail(why)
+        for unraisable in held:
+            hook(unraisable)
+        return frames
+
+    @staticmethod
+    def _draw(make_env: Callable[[], Any], policy: Policy, context: torch.Tensor, seed: int,
+              horizon: int, stride: int) -> tuple[np.ndarray | None, str | None]:
+        """(frames, None), or (None, why) where OpenGL (EGL/OSMesa/GLFW) is missing."""
         env = None
         try:
             env = make_env()
@@ -44,10 +70,9 @@ class EpisodeRenderer:
                     frames.append(env.render())
                 if last:
                     break
-            return np.stack(frames).astype(np.uint8)
-        except Exception as exc:  # no OpenGL (EGL/OSMesa/GLFW) here: skip the images
-            return self._fail(f"{type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0] if str(exc) else ''}")
+            return np.stack(frames).astype(np.uint8), None
+        except Exception as exc:
+            return None, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
         finally:
             if env is not None:
                 try:

@@ -94,7 +94,9 @@ def test_run_without_opengl_still_completes(tmp_path, monkeypatch):
 @pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None,
                     reason="OSMesa is installed here; this test needs a machine without it")
 def test_cli_run_with_an_unloadable_gl_backend(tmp_path):
-    """MUJOCO_GL=osmesa without libOSMesa makes `import mujoco` fail; the run goes on."""
+    """MUJOCO_GL=osmesa without libOSMesa: with PyOpenGL 3 `import mujoco` fails, with
+    PyOpenGL 4 the first OpenGL context does. Either way the run goes on without images, with
+    one warning that names the backend and no traceback."""
     env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
     env |= {"MUJOCO_GL": "osmesa", "MTIRL_CACHE": str(tmp_path / "cache")}
     args = [sys.executable, "-m", "mtirl.cli", "run", "--algo", "sgail", "--suite", "reacher2",
@@ -103,7 +105,7 @@ def test_cli_run_with_an_unloadable_gl_backend(tmp_path):
         args += ["--set", f"{key}={value}"]
     proc = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "MUJOCO_GL=osmesa cannot load" in proc.stderr
+    assert "MUJOCO_GL=osmesa cannot load" in proc.stderr or "OSMesa" in proc.stderr
     assert proc.stderr.count("rendering unavailable") == 1
     assert "Traceback" not in proc.stderr
     ent = entities(tmp_path / "reacher2" / "sgail" / "seed0" / "recording.rrd")
