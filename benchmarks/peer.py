@@ -293,8 +293,8 @@ def write(result: dict[str, Any], out: Path) -> None:
           "every K; on grid2 an iteration is at most 3,200 steps, so every 5 iterations is at "
           "most 16,000 steps, the peer's interval, where every 10 is up to twice it); its times "
           "are given with its evaluation and recording (the wall clock of the run) and without "
-          "them (as the peer's are taken). The same 30 expert demonstrations per task on both sides (the peer gets "
-          "the task's 30). Held: the first of 3 evaluations in a row at the bar. Each case is "
+          "them (as the peer's are taken). The same 30 expert demonstrations per task on both "
+          "sides (the peer gets the task's 30). Held: the first of 3 evaluations in a row at the bar. Each case is "
           "one invocation of the script; its ratios compare runs of that invocation only.", ""]
     for case in result["cases"]:
         lines, extra = section(case, case["runs"])

@@ -76,10 +76,10 @@ def forward_from(net: nn.Module, build: Callable[..., torch.Tensor], *sources: t
     the same version counters), so a network evaluated again on the same batch neither builds
     its input nor groups it again: the result is the one ``net(build(*sources))`` gives, to
     the bit. `build` must be a function or bound method (its identity is part of the key) and a
-    pure function of the sources. Any other network, and sources that require gradients, take
-    the plain call.
+    pure function of the sources. Any other network, sources that require gradients and
+    inference-mode tensors (they keep no version counter) take the plain call.
     """
-    if not isinstance(net, UniqueRowsMLP) or any(s.requires_grad for s in sources):
+    if not isinstance(net, UniqueRowsMLP) or any(s.requires_grad or s.is_inference() for s in sources):
         return net(build(*sources))
     # the key holds no object strongly (a bound method's instance and the network are
     # checked through weak references), so remembering keeps nothing alive

@@ -95,8 +95,12 @@ def test_forward_from_keeps_gradients_and_the_plain_paths():
         (forward_from(unique, _halves, a, b) * weights).sum().backward()
         for p, u in zip(plain.parameters(), unique.parameters()):
             torch.testing.assert_close(u.grad, p.grad, rtol=1e-5, atol=1e-6)
-    # a plain network, and a source that needs its gradient, are called directly
+    # a plain network, inference-mode tensors and a source that needs its gradient are called
+    # directly
     assert torch.equal(forward_from(plain, _halves, a, b), plain(x))
+    with torch.inference_mode():
+        ai, bi = a.clone(), b.clone()
+        assert torch.equal(forward_from(unique, _halves, ai, bi), unique(x))
     a.requires_grad_(True)
     y = forward_from(unique, _halves, a, b)
     (y * weights).sum().backward()
