@@ -3,8 +3,8 @@
 # processes, so two trainings side by side would share the same two cores).
 # Usage (from the repository root): bash results/metaworld/run.sh [ITERATIONS] [OUT] [PUSH_SEEDS]
 # The tables of README.md's "Current defaults" section: ITERATIONS=120 for mw-reach2 (S-GAIL,
-# AIRL, InfoGAIL, seeds 0-2) and mw-push2 (PUSH_SEEDS="0"), MT10_ITERATIONS=50 for mw-mt10
-# (seed 0): about 110 minutes in all on this machine.
+# AIRL, InfoGAIL, seeds 0-2) and mw-push2 (PUSH_SEEDS="0"), MT10_ITERATIONS=30 for mw-mt10
+# (seed 0): about 2 hours in all on this machine.
 set -euo pipefail
 iters=${1:-120}
 out=${2:-runs/metaworld}
@@ -17,6 +17,6 @@ done
 for seed in $push_seeds; do
   mtirl run --algo sgail --suite mw-push2 --seed "$seed" --iterations "${PUSH_ITERATIONS:-$iters}" --out "$out"
 done
-mtirl run --algo sgail --suite mw-mt10 --seed 0 --iterations "${MT10_ITERATIONS:-50}" --out "$out"
+mtirl run --algo sgail --suite mw-mt10 --seed 0 --iterations "${MT10_ITERATIONS:-30}" --out "$out"
 python results/suite_tables.py "$out" --out results/metaworld \
   --title "Meta-World results, current defaults (positions in decimetres, log pi = -H in the absorbing state)"
