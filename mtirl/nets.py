@@ -115,7 +115,7 @@ class _RowsMemo:
                 del _MEMO[key]
 
         self.net = weakref.ref(net, drop)
-        self.owner = None if owner is None else weakref.ref(owner, drop)
+        self.owner = _no_owner if owner is None else weakref.ref(owner, drop)
         self.refs = tuple(weakref.ref(s, drop) for s in sources)
         self.versions = tuple(s._version for s in sources)
         self.groups = unique_row_groups(x)
@@ -127,10 +127,13 @@ class _RowsMemo:
         _MEMO[key] = self
 
     def matches(self, net: nn.Module, owner: object | None, sources: Sequence[torch.Tensor]) -> bool:
-        return (self.net() is net and (self.owner is None) == (owner is None)
-                and (owner is None or self.owner() is owner)
+        return (self.net() is net and self.owner() is owner
                 and all(r() is s for r, s in zip(self.refs, sources))
                 and self.versions == tuple(s._version for s in sources))
+
+
+def _no_owner() -> None:
+    """The owner of a plain function `build` (stands in for a weak reference)."""
 
 
 _MEMO: dict[tuple, _RowsMemo] = {}
