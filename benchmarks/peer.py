@@ -294,8 +294,8 @@ def write(result: dict[str, Any], out: Path) -> None:
           "most 16,000 steps, the peer's interval, where every 10 is up to twice it); its times "
           "are given with its evaluation and recording (the wall clock of the run) and without "
           "them (as the peer's are taken). The same 30 expert demonstrations per task on both "
-          "sides (the peer gets the task's 30). Held: the first of 3 evaluations in a row at the bar. Each case is "
-          "one invocation of the script; its ratios compare runs of that invocation only.", ""]
+          "sides (the peer gets the task's 30). Held: the first of 3 evaluations in a row at the bar. "
+          "Each case is one invocation of the script; its ratios compare runs of that invocation only.", ""]
     for case in result["cases"]:
         lines, extra = section(case, case["runs"])
         case.update(extra)

@@ -26,12 +26,17 @@ from common import machine, spread
 
 MTIRL = str(Path(sys.executable).with_name("mtirl"))
 COMMANDS = [["--help"], ["list"], ["list", "--check"], ["describe", "sgail"],
-            ["describe", "grid2"], ["describe", "reacher2"]]
+            ["describe", "infogail"], ["describe", "run"], ["describe", "grid2"],
+            ["describe", "reacher2"], ["describe", "mw-reach2"]]
+TARGET = 0.5
+"""Seconds that `--help`, `list` and `describe` should stay under (`list --check` imports every
+plugin, torch and the simulators included, and is not held to it)."""
 
 
-def timed(args: list[str]) -> float:
+def timed(args: list[str], program: list[str] | None = None) -> float:
     start = time.perf_counter()
-    subprocess.run([MTIRL, *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run([*(program or [MTIRL]), *args], check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
     return time.perf_counter() - start
 
 
@@ -58,6 +63,14 @@ def main() -> None:
     timed(["--help"])  # warm the file cache once
     result: dict[str, Any] = {"machine": machine(), "command": f"python benchmarks/startup.py "
                               f"--repeats {args.repeats} --runs {args.runs}", "commands": {}}
+    # the floor: the interpreter's own start-up, and with the command line's libraries
+    result["python"] = {
+        "python -c pass": spread([timed(["-c", "pass"], [sys.executable])
+                                  for _ in range(args.repeats)]),
+        "python -c 'import typer, rich.table'": spread([
+            timed(["-c", "import typer, rich.table"], [sys.executable])
+            for _ in range(args.repeats)])}
+    print(result["python"], flush=True)
     for cmd in COMMANDS:
         result["commands"][" ".join(cmd)] = spread([timed(cmd) for _ in range(args.repeats)])
         print(cmd, result["commands"][" ".join(cmd)], flush=True)
@@ -75,8 +88,12 @@ def main() -> None:
 
     md = ["# Start-up and whole-process time", "",
           f"Command: `{result['command']}`. Wall time of a fresh `mtirl` process, seconds, "
-          "median (min-max).", "", "| command | seconds |", "|---|---:|"]
-    md += [f"| `mtirl {k}` | {cell(v)} |" for k, v in result["commands"].items()]
+          f"median (min-max); target: `--help`, `list` and `describe` under {TARGET} s.", "",
+          "| command | seconds | under the target |", "|---|---:|---|"]
+    md += [f"| `{k}` | {cell(v)} | (the floor) |" for k, v in result["python"].items()]
+    md += [f"| `mtirl {k}` | {cell(v)} | "
+           f"{'-' if k == 'list --check' else 'yes' if v['median'] < TARGET else '**no**'} |"
+           for k, v in result["commands"].items()]
     md += ["", "| `mtirl run --algo sgail --suite grid2` | whole process (s) | training, "
            "summary.json (s) | outside training (s) |", "|---|---:|---:|---:|"]
     for label, key in (("`--iterations 1`", "run_1_iteration"), ("defaults", "run_default")):

@@ -30,7 +30,6 @@ import abc
 import dataclasses
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import torch
@@ -47,22 +46,10 @@ from mtirl.api import (
     Trajectories,
     steps_of,
 )
-from mtirl.config import param
-from mtirl.generator import GeneratorConfig, PolicyGradientLearner
+from mtirl.generator import PolicyGradientLearner
 from mtirl.nets import encode_actions, forward_from, mlp, state_features
 from mtirl.optim import Adam
-
-
-@dataclass(frozen=True)
-class AdversarialConfig:
-    """Settings every adversarial learner shares (embedded in each algorithm's config)."""
-
-    disc_lr: float = param(1e-3, "discriminator Adam learning rate alpha_w (paper: 1e-3)", gt=0.0)
-    disc_steps: int = param(5, "discriminator Adam steps per iteration (the authors' code: 1, "
-                            "over 100x more iterations)", ge=1)
-    disc_minibatch: int = param(0, "samples per discriminator step from each side (0 = all)", ge=0)
-    disc_hidden: tuple[int, ...] = param((128, 128), "hidden widths of the discriminator network")
-    generator: GeneratorConfig = param(factory=GeneratorConfig, doc="the policy-gradient learner")
+from mtirl.settings import AdversarialConfig as AdversarialConfig  # re-exported
 
 
 class AdversarialImitation(Algorithm):

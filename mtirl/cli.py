@@ -12,14 +12,6 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console, Group
 from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
 from mtirl import registry
@@ -65,31 +57,37 @@ def list_plugins(
 @app.command()
 def describe(name: Annotated[str, typer.Argument(help="an algorithm or suite name, or 'run'")]) -> None:
     """Print the config fields of an algorithm or suite: key, type, default and doc."""
-    from mtirl.runner import RunConfig
+    from mtirl.settings import RunConfig
 
+    run_defaults: dict[str, object] = {}
+    algo_defaults: dict[str, object] = {}
     try:
         if name == "run":
-            cls, title, doc = RunConfig, "run (keys are set as run.<key>)", RunConfig.__doc__
+            cls, title, doc = RunConfig, "run (keys are set as run.<key>)", RunConfig.__doc__ or ""
         elif name in registry.entries("algorithm"):
-            obj = registry.load_algorithm(name)
-            cls, title, doc = obj.Config, f"algorithm {name}", obj.__doc__
+            found = registry.describe("algorithm", name)
+            cls, title, doc = found.config, f"algorithm {name}", found.doc
         elif name in registry.entries("suite"):
-            obj = registry.load_suite(name)
-            cls, title, doc = obj.Config, f"suite {name} (keys are set as suite.<key>)", obj.__doc__
+            found = registry.describe("suite", name)
+            cls, title, doc = found.config, f"suite {name} (keys are set as suite.<key>)", found.doc
+            run_defaults, algo_defaults = found.run_defaults, found.algo_defaults
         else:
             registry.load_algorithm(name)  # raises with suggestions
             return
+        rows = describe_rows(cls)
     except MtirlError as exc:
         raise _fail(exc) from None
     table = Table("key", "type", "default", "doc", title=title, title_justify="left")
-    for row in describe_rows(cls):
+    for row in rows:
         table.add_row(*row)
-    console.print((doc or "").strip().splitlines()[0] if doc else "")
+    console.print(doc.strip().splitlines()[0] if doc.strip() else "")
     console.print(table)
-    run_defaults = getattr(obj, "run_defaults", None) if name != "run" else None
     if run_defaults:
         console.print("run defaults of this suite: " + ", ".join(
             f"run.{k}={v}" for k, v in run_defaults.items()), soft_wrap=True)
+    if algo_defaults:
+        console.print("algorithm defaults of this suite (where the algorithm has the key): " +
+                      ", ".join(f"{k}={v}" for k, v in algo_defaults.items()), soft_wrap=True)
 
 
 @app.command()
@@ -166,24 +164,36 @@ def run(
     def scores() -> str:
         return task_scores(latest, names, trials)
 
+    display: Any
     if console.is_terminal:
+        # (imported here: only a run in a terminal draws a bar, and --help, list and describe
+        # start faster without it)
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
         columns = [TextColumn("[bold]{task.description}"), BarColumn(bar_width=16),
                    MofNCompleteColumn(), TextColumn("{task.fields[status]}"), TimeElapsedColumn(),
                    TextColumn("eta"), TimeRemainingColumn()]
-        display: Progress | contextlib.nullcontext[None] = Progress(
-            *columns, console=console, transient=True)
+        display = Progress(*columns, console=console, transient=True)
     else:
         # a transient bar leaves nothing in a redirected log: one plain line per evaluation
         display = contextlib.nullcontext()
     with display:
-        if isinstance(display, Progress):
+        bar = None
+        if console.is_terminal:
             bar = display.add_task(f"{algo}/{suite}/{seed}", total=total, status="")
 
         def on_iteration(it: int, row: dict[str, Any]) -> None:
             evaluated = f"eval/{names[0]}/success" in row
             if evaluated:
                 latest.update(row)
-            if isinstance(display, Progress):
+            if bar is not None:
                 display.update(bar, completed=it + 1, status=scores())
             elif evaluated:
                 console.print(progress_line(it, total, row, scores()), highlight=False,

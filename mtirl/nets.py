@@ -109,7 +109,9 @@ class _RowsMemo:
 
     def __init__(self, net: nn.Module, owner: object | None, sources: Sequence[torch.Tensor],
                  x: torch.Tensor, key: tuple) -> None:
-        def drop(_ref: weakref.ref, key: tuple = key, me: weakref.ref = weakref.ref(self)) -> None:
+        me = weakref.ref(self)
+
+        def drop(_ref: weakref.ref) -> None:
             entry = me()
             if entry is not None and _MEMO.get(key) is entry:
                 del _MEMO[key]

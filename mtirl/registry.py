@@ -8,10 +8,13 @@ built-ins do exactly the same.
 from __future__ import annotations
 
 import ast
+import dataclasses
 import difflib
 import functools
+import importlib
 import importlib.metadata as md
 import importlib.util
+import re
 import traceback
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -176,24 +179,212 @@ def describe_all() -> list[Status]:
     return out
 
 
+@dataclass(frozen=True)
+class Described:
+    """What ``mtirl describe`` shows of one algorithm or suite."""
+
+    config: type
+    """The plugin's ``Config`` dataclass."""
+    doc: str
+    """First line of the plugin class's docstring."""
+    run_defaults: dict[str, Any]
+    algo_defaults: dict[str, Any]
+    imported: bool
+    """Whether the plugin's own module was imported (False: read from its source)."""
+
+
+def describe(kind: str, name: str) -> Described:
+    """The config, docstring and defaults of the algorithm or suite `name`.
+
+    Read from the plugin module's source, without importing it, when its class names its config
+    ``Config = SomeConfig`` with ``SomeConfig`` imported from another module (the built-ins'
+    ``settings`` modules, which import no torch) and writes ``run_defaults`` and
+    ``algo_defaults`` as literals, if at all; only that config's module is imported. Anything
+    else (a config defined beside the networks, defaults computed in code) imports the plugin,
+    as :func:`load` does. Whether the plugin itself imports is ``mtirl list --check``'s question.
+    """
+    table = entries(kind)
+    if name not in table:
+        raise _unknown(kind, name, list(table))
+    found = _static_described(table[name])
+    if found is not None:
+        return found
+    cls = load(kind, name)
+    doc = (cls.__doc__ or "").strip().splitlines()
+    return Described(cls.Config, doc[0] if doc else "", dict(getattr(cls, "run_defaults", {})),
+                     dict(getattr(cls, "algo_defaults", {})), imported=True)
+
+
+_API_BASES = {("mtirl.api", "Suite"), ("mtirl.api", "Algorithm")}
+"""Bases whose ``run_defaults`` and ``algo_defaults`` are known to be empty and that define no
+``Config``."""
+
+
+def _static_described(entry: Entry) -> Described | None:
+    """:func:`describe` from the module's source, or None where the source does not settle it."""
+    module_name, _, attr = entry.value.partition(":")
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py") or "." in attr:
+        return None
+    tree = _module_tree(spec.origin)
+    if tree is None:
+        return None
+    package = module_name if spec.submodule_search_locations is not None else \
+        module_name.rpartition(".")[0]
+    classes, imported, bound = _top_level_names(tree, package)
+    if attr not in classes:
+        return None
+    wanted = ("Config", "run_defaults", "algo_defaults") if entry.kind == "suite" else ("Config",)
+    values = _class_attributes(classes[attr], classes, imported, wanted)
+    if values is None or "Config" not in values:
+        return None
+    config_node = values["Config"]
+    if not isinstance(config_node, ast.Name) or config_node.id not in imported \
+            or bound.get(config_node.id, 0) != 1:
+        return None  # defined here (beside the networks), or bound more than once
+    source, original = imported[config_node.id]
+    try:
+        config = getattr(importlib.import_module(source), original)
+        defaults = {key: ast.literal_eval(values[key]) if key in values else {}
+                    for key in ("run_defaults", "algo_defaults")}
+    except Exception:  # anything unexpected: import the plugin instead
+        return None
+    if not (isinstance(config, type) and dataclasses.is_dataclass(config)) \
+            or not all(isinstance(v, dict) for v in defaults.values()):
+        return None
+    doc = (ast.get_docstring(classes[attr]) or "").strip().splitlines()
+    return Described(config, doc[0] if doc else "", defaults["run_defaults"],
+                     defaults["algo_defaults"], imported=False)
+
+
+def _top_level_names(tree: ast.Module, package: str) -> tuple[
+        dict[str, ast.ClassDef], dict[str, tuple[str, str]], dict[str, int]]:
+    """The module's top-level classes, its ``from X import Y [as Z]`` names (Z -> (X, Y)) and
+    how many times each top-level name is bound."""
+    classes: dict[str, ast.ClassDef] = {}
+    imported: dict[str, tuple[str, str]] = {}
+    bound: dict[str, int] = {}
+
+    def bind(name: str) -> None:
+        bound[name] = bound.get(name, 0) + 1
+
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef):
+            classes[node.name] = node
+            bind(node.name)
+        elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            bind(node.name)
+        elif isinstance(node, ast.ImportFrom):
+            try:
+                source = importlib.util.resolve_name("." * node.level + (node.module or ""),
+                                                     package) if node.level else node.module
+            except (ImportError, ValueError):
+                continue
+            for alias in node.names:
+                if source and alias.name != "*":
+                    imported[alias.asname or alias.name] = (source, alias.name)
+                bind(alias.asname or alias.name)
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                bind(alias.asname or alias.name.partition(".")[0])
+        elif isinstance(node, (ast.Assign, ast.AnnAssign, ast.AugAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                for sub in ast.walk(target):
+                    if isinstance(sub, ast.Name):
+                        bind(sub.id)
+        else:  # if, try, with, for ... at module level may bind anything
+            for sub in ast.walk(node):
+                if isinstance(sub, ast.Name) and isinstance(sub.ctx, ast.Store):
+                    bind(sub.id)
+                elif isinstance(sub, (ast.ClassDef, ast.FunctionDef, ast.alias)):
+                    bind(getattr(sub, "asname", None) or sub.name)
+    return classes, imported, bound
+
+
+def _class_attributes(node: ast.ClassDef, classes: dict[str, ast.ClassDef],
+                      imported: dict[str, tuple[str, str]],
+                      wanted: tuple[str, ...]) -> dict[str, ast.expr] | None:
+    """The value expressions of the `wanted` class attributes as the class resolves them: its
+    own body first, then its one base class of the same module, and so on; None where a base
+    that could supply one of them cannot be read (``mtirl.api``'s Suite and Algorithm supply
+    none, so a chain ending there leaves the rest at their empty defaults)."""
+    values: dict[str, ast.expr] = {}
+    seen: set[str] = set()
+    while True:
+        if node.name in seen or node.decorator_list:
+            return None  # a cycle, or a decorator that may change the class
+        seen.add(node.name)
+        own: dict[str, ast.expr] = {}
+        for stmt in node.body:
+            if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
+                target, value = stmt.targets[0], stmt.value
+            elif isinstance(stmt, ast.AnnAssign) and stmt.value is not None:
+                target, value = stmt.target, stmt.value
+            else:
+                continue
+            if isinstance(target, ast.Name) and target.id in wanted:
+                own[target.id] = value  # the last assignment in a body wins
+        values = own | values  # a subclass's own value wins over its base's
+        if all(w in values for w in wanted):
+            return values
+        local = [b for b in node.bases if isinstance(b, ast.Name) and b.id in classes]
+        others = [b for b in node.bases if b not in local]
+        if not all(isinstance(b, ast.Name) and imported.get(b.id) in _API_BASES for b in others):
+            return None
+        if not local:
+            return values
+        if len(local) > 1 or others:
+            return None  # the method resolution order would have to be worked out
+        node = classes[local[0].id]
+
+
 @functools.cache
 def _module_tree(path: str) -> ast.Module | None:
     """The parsed source of one module file (several plugins often share a file)."""
     try:
-        with open(path, encoding="utf-8") as f:
-            return ast.parse(f.read())
+        return ast.parse(_source(path))
     except (OSError, SyntaxError, UnicodeDecodeError):
         return None
 
 
 def _static_doc(path: str | None, name: str) -> str:
     """First docstring line of class (or function) `name` defined at the top of the module at
-    `path`; empty when it cannot be read that way (an alias, a compiled module)."""
-    tree = _module_tree(path) if path and path.endswith(".py") else None
-    if tree is None:
+    `path`; empty when it cannot be read that way (an alias, a compiled module). Only the
+    definition's own lines are parsed (``mtirl list`` reads every plugin; whole modules take
+    several times longer), the whole module where they do not parse alone."""
+    if not path or not path.endswith(".py"):
         return ""
-    for node in tree.body:
-        if isinstance(node, (ast.ClassDef, ast.FunctionDef)) and node.name == name:
-            doc = (ast.get_docstring(node) or "").strip().splitlines()
-            return doc[0] if doc else ""
+    try:
+        source = _source(path)
+    except (OSError, UnicodeDecodeError):
+        return ""
+    match = re.search(rf"^(?:class|def|async def)\s+{re.escape(name)}\b", source, re.MULTILINE)
+    tree = None
+    if match is not None:
+        # the definition runs to the next line that starts a new top-level statement
+        rest = source[match.start():]
+        end = re.search(r"^(?![\s)#]|$)", rest[1:], re.MULTILINE)
+        try:
+            tree = ast.parse(rest if end is None else rest[:end.start() + 1])
+        except SyntaxError:
+            tree = None
+    for candidate in (tree, None):
+        candidate = candidate if candidate is not None else _module_tree(path)
+        if candidate is None:
+            return ""
+        for node in candidate.body:
+            if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) \
+                    and node.name == name:
+                doc = (ast.get_docstring(node) or "").strip().splitlines()
+                return doc[0] if doc else ""
     return ""
+
+
+@functools.cache
+def _source(path: str) -> str:
+    with open(path, encoding="utf-8") as f:
+        return f.read()

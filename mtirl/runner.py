@@ -20,7 +20,7 @@ import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -34,61 +34,20 @@ from mtirl.api import (
     Trajectories,
     available_cores,
 )
-from mtirl.config import apply_overrides, build_config, field_names, param, to_dict
+from mtirl.config import apply_overrides, build_config, field_names, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
 from mtirl.lock import RunLock
 from mtirl.record import repair_rrd
 from mtirl.rollout import collect
+from mtirl.settings import RunConfig
 from mtirl.sinks import FanOut, JsonLinesSink, Sink, SinkSetup
 from mtirl.state import LoopState
 
 MAX_SEED = 2**32 - 1
 """Run seeds are bounded so that every seed derived from them (x 1,000,003 at most) stays within
 what ``torch.manual_seed`` and numpy accept."""
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """Settings of the training loop (``--set run.<key>=...``)."""
-
-    iterations: int = param(150, "training iterations (collect, update)", ge=1)
-    envs_per_task: int = param(64, "generator episodes per task per iteration", ge=1)
-    demos: int = param(30, "expert demonstrations per task (the paper's text: 30)", ge=1)
-    demo_seed: int = param(0, "seed of the demonstration set (fixed across run seeds)", ge=0)
-    demo_file: str = param("", "a demonstration .npz to use instead of the suite's expert "
-                           "(as `mtirl demos` writes; empty = generate and cache)")
-    terminal: Literal["absorbing", "goal_row", "none"] = param(
-        "absorbing", "terminal handling: absorbing state (default; no reward stops at the goal),"
-        " goal_row (the authors' extra goal row), none (the episode just ends)")
-    eval_every: int = param(10, "evaluate every K iterations (and at the end)", ge=1)
-    eval_trials: int = param(40, "evaluation episodes per task from random starts", ge=1)
-    eval_all_starts: bool = param(True, "also evaluate from every start state when finite")
-    value_map_every: int = param(50, "log V(s, c) images every K iterations", ge=1)
-    reward_every: int = param(50, "measure the learned reward against the true one every K "
-                              "iterations (and at the end), on suites with a tabular MDP", ge=1)
-    render_every: int = param(50, "record a rendered greedy episode per task every K iterations "
-                              "(and at the end), where the suite can render", ge=1)
-    success_bar: float = param(0.975, "success fraction per task that counts as solved (39/40)",
-                               ge=0.0, le=1.0)
-    bar_hold: int = param(3, "consecutive evaluations at the bar that count as holding it", ge=1)
-    checkpoint_every: int = param(10, "write checkpoint.pt every N iterations (and at the end)", ge=1)
-    threads: int = param(1, "torch intra-op threads while collecting and evaluating (1 is fastest "
-                         "for these small batches)", ge=1)
-    update_threads: int = param(
-        1, "torch intra-op threads during the algorithm's update (0 = the cores the run may use: "
-        "$MTIRL_CORES or the CPU affinity). 0 made the update 1.2-1.45x faster on 2 cores, but "
-        "torch splits sums across threads, so the last bits of results and with them the path "
-        "of training differ from 1 thread's (1 keeps results identical to earlier versions)",
-        ge=0)
-    unique_rows: bool = param(
-        True, "on suites whose observations come from a small finite set (grid2), networks "
-        "evaluate each distinct input row once per pass: the same function and gradients, "
-        "summed in another order, so the last bits of results differ from false's (false "
-        "reproduces results of versions before it)")
-    sinks: tuple[str, ...] = param(("rerun",), "output sinks besides metrics.jsonl, by name in the "
-                                   "entry-point group mtirl.sinks (rerun = recording.rrd)")
 
 
 @dataclass(frozen=True)

@@ -17,30 +17,15 @@ form. ``--set reward_form=shaped`` gives Fu et al.'s disentangled form
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+from mtirl_plugins.settings import AIRLConfig
 
 from mtirl.adversarial_base import (
-    AdversarialConfig,
     AdversarialImitation,
     EntropyCoefficient,
     PerTask,
 )
 from mtirl.adversarial_math import airl_logit, airl_reward
 from mtirl.api import AlgorithmContext
-from mtirl.config import param
-
-
-@dataclass(frozen=True)
-class AIRLConfig(AdversarialConfig):
-    """Settings of each single-task AIRL model."""
-
-    beta: float = param(0.0, "ERC coefficient beta (0 = plain AIRL)", ge=0.0, le=1.0)
-    beta_end: float | None = param(None, "beta at the last iteration (none = constant)",
-                                   ge=0.0, le=1.0)
-    reward_form: Literal["state_action", "shaped"] = param(
-        "state_action", "f(s, a, c) (state_action, the paper's) or the disentangled "
-        "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
 class SingleTaskAIRL(EntropyCoefficient, AdversarialImitation):

@@ -7,24 +7,14 @@ The floor every inverse-RL method must beat. It needs no rollouts and learns no 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import torch
+from mtirl_plugins.settings import BCConfig
 
 from mtirl.api import Algorithm, AlgorithmContext, Policy, Trajectories
-from mtirl.config import param
 from mtirl.generator import make_policy
 from mtirl.optim import Adam
-
-
-@dataclass(frozen=True)
-class BCConfig:
-    """Settings of behaviour cloning."""
-
-    lr: float = param(1e-3, "Adam learning rate", gt=0.0)
-    steps_per_iteration: int = param(10, "full-batch Adam steps per iteration", ge=1)
-    hidden: tuple[int, ...] = param((128, 128), "policy hidden layer widths")
 
 
 class BC(Algorithm):

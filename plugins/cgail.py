@@ -9,19 +9,11 @@ No official code exists; this follows the S-GAIL paper's description of the base
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from mtirl_plugins.settings import CGAILConfig
 
-from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation
+from mtirl.adversarial_base import AdversarialImitation
 from mtirl.adversarial_math import gail_reward
 from mtirl.api import AlgorithmContext
-from mtirl.config import param
-
-
-@dataclass(frozen=True)
-class CGAILConfig(AdversarialConfig):
-    """Settings of conditional GAIL."""
-
-    entropy_weight: float = param(0.0, "lambda_H, the causal-entropy weight", ge=0.0)
 
 
 class CGAIL(AdversarialImitation):

@@ -12,19 +12,11 @@ causal-entropy bonus, written per step as -log pi.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from mtirl_plugins.settings import GAILConfig
 
-from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
+from mtirl.adversarial_base import AdversarialImitation, PerTask
 from mtirl.adversarial_math import gail_reward
 from mtirl.api import AlgorithmContext
-from mtirl.config import param
-
-
-@dataclass(frozen=True)
-class GAILConfig(AdversarialConfig):
-    """Settings of each single-task GAIL model."""
-
-    entropy_weight: float = param(0.0, "lambda_H, the causal-entropy weight", ge=0.0)
 
 
 class SingleTaskGAIL(AdversarialImitation):

@@ -16,28 +16,17 @@ best one-to-one code-to-task assignment (recorded as ``eval/<task>/code``). lamb
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import torch
+from mtirl_plugins.settings import InfoGAILConfig
 from torch.nn import functional as F
 
-from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, Steps
+from mtirl.adversarial_base import AdversarialImitation, Steps
 from mtirl.adversarial_math import categorical_posterior_log_prob, gail_reward
 from mtirl.api import AlgorithmContext, Trajectories
-from mtirl.config import param
 from mtirl.nets import encode_actions, forward_from, mlp, state_features
 from mtirl.optim import Adam
-
-
-@dataclass(frozen=True)
-class InfoGAILConfig(AdversarialConfig):
-    """Settings of InfoGAIL."""
-
-    codes: int = param(0, "number of latent codes K (0 = the suite's number of tasks)", ge=0)
-    lambda1: float = param(0.0, "entropy weight lambda1", ge=0.0)
-    lambda2: float = param(1.0, "mutual-information weight lambda2", ge=0.0)
-    posterior_hidden: tuple[int, ...] = param((128, 128), "hidden widths of Q(c|s,a)")
 
 
 def mutual_information_bound(q_logits: torch.Tensor, codes: torch.Tensor) -> torch.Tensor:

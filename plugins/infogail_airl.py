@@ -11,23 +11,13 @@ generated step's own pi(a|s,c). beta = 0 is "InfoGAIL+AIRL"; beta > 0 is "with t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
-from mtirl_plugins.infogail import InfoGAIL, InfoGAILConfig
+from mtirl_plugins.infogail import InfoGAIL
+from mtirl_plugins.settings import InfoGAILAIRLConfig
 
 from mtirl.adversarial_base import EntropyCoefficient, Steps
 from mtirl.adversarial_math import airl_logit, airl_reward
-from mtirl.config import param
-
-
-@dataclass(frozen=True)
-class InfoGAILAIRLConfig(InfoGAILConfig):
-    """Settings of InfoGAIL+AIRL."""
-
-    beta: float = param(0.0, "ERC coefficient beta (0 = no ERC)", ge=0.0, le=1.0)
-    beta_end: float | None = param(None, "beta at the last iteration (none = constant)",
-                                   ge=0.0, le=1.0)
 
 
 class InfoGAILAIRL(EntropyCoefficient, InfoGAIL):

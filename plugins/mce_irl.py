@@ -60,31 +60,16 @@ changed layout has) get reward 0, the value of a state the demonstrations never 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
+from mtirl_plugins.settings import MCEIRLConfig
 
 from mtirl.api import Algorithm, AlgorithmContext, Policy, TabularMDP, Trajectories
-from mtirl.config import param
 from mtirl.errors import BatchShapeError, ConfigError
 from mtirl.optim import Adam
 from mtirl.tabular_solvers import soft_value_iteration, state_visitation
-
-
-@dataclass(frozen=True)
-class MCEIRLConfig:
-    """Settings of tabular maximum-causal-entropy IRL."""
-
-    gamma: float = param(0.95, "discount of the soft value iteration and of the visitations "
-                         "(1 = the undiscounted log-likelihood)", gt=0.0, le=1.0)
-    lr: float = param(0.1, "learning rate of the reward parameters theta", gt=0.0)
-    steps_per_iteration: int = param(20, "full-batch gradient steps per iteration", ge=1)
-    optimizer: Literal["adam", "sgd"] = param(
-        "adam", "adam, or sgd = plain gradient ascent", choices=("adam", "sgd"))
-    l2: float = param(1e-3, "lambda, L2 penalty on theta (keeps never-visited states' "
-                      "rewards finite)", ge=0.0)
 
 
 class _StateLookup:

@@ -27,33 +27,16 @@ lambda-return (the algorithm box writes R); terminals default to an absorbing st
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
-
 import torch
+from mtirl_plugins.settings import SGAILConfig
 
 from mtirl.adversarial_base import (
-    AdversarialConfig,
     AdversarialImitation,
     EntropyCoefficient,
     Steps,
 )
 from mtirl.adversarial_math import airl_logit, airl_reward
 from mtirl.api import AlgorithmContext
-from mtirl.config import param
-
-
-@dataclass(frozen=True)
-class SGAILConfig(AdversarialConfig):
-    """Settings of S-GAIL."""
-
-    beta: float = param(0.9, "entropy-regularisation coefficient beta at the first iteration",
-                        ge=0.0, le=1.0)
-    beta_end: float | None = param(
-        None, "beta at the last iteration, reached linearly (none = constant beta)", ge=0.0, le=1.0)
-    reward_form: Literal["state_action", "shaped"] = param(
-        "state_action", "f(s, a, c) (state_action, the paper's) or the disentangled "
-        "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
 
 
 class SGAIL(EntropyCoefficient, AdversarialImitation):

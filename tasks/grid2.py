@@ -22,14 +22,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections import deque
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from mtirl_tasks.settings import Encoding, Grid2Config, Layout
 
 from mtirl.api import (
     Policy,
@@ -41,7 +41,6 @@ from mtirl.api import (
     ValueMapSpec,
     register_task_envs,
 )
-from mtirl.config import param
 
 SIZE = 11
 PUDDLES = ((5, 0), (5, 1), (5, 2), (5, 8), (5, 9), (5, 10),
@@ -59,7 +58,6 @@ LAYOUTS = {
 }
 """Puddle layouts: ``plus`` is the paper's; ``shifted`` is a grid the demonstrator never saw, on
 which learned rewards are tested (``suite.layout=shifted`` trains there too)."""
-Layout = Literal["plus", "shifted"]
 
 
 def free_mask(layout: str = "plus") -> np.ndarray:
@@ -80,9 +78,6 @@ def move(pos: np.ndarray, actions: np.ndarray, free: np.ndarray = FREE) -> np.nd
     clipped = np.clip(new, 0, SIZE - 1)
     ok = inside & free[clipped[:, 0], clipped[:, 1]]
     return np.where(ok[:, None], new, pos)
-
-
-Encoding = Literal["xy", "onehot"]
 
 
 def obs_dim(encoding: Encoding) -> int:
@@ -286,19 +281,6 @@ class BFSExpert:
         if deterministic:
             return mask.argmax(-1)
         return torch.multinomial(mask, 1, generator=generator).squeeze(-1)
-
-
-@dataclass(frozen=True)
-class Grid2Config:
-    """Settings of the grid2 suite."""
-
-    horizon: int = param(25, "episode length limit", ge=1)
-    encoding: Encoding = param(
-        "onehot", "observation: onehot = one-hot of the 121 cells (default), xy = (x, y) / 10 as "
-        "the authors' code fed its networks")
-    layout: Layout = param(
-        "plus", "puddles: plus = the paper's '+' of walls (default), shifted = every wall moved "
-        "(the changed dynamics learned rewards are tested on)")
 
 
 class Grid2(Suite):

@@ -56,13 +56,14 @@ import tempfile
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
 import torch
 from mtirl_tasks._mujoco_batch import MujocoVectorEnv, make_batch
 from mtirl_tasks._rendering import EpisodeRenderer
+from mtirl_tasks.settings import Maze4Config, MazeConfig
 
 from mtirl.api import (
     Policy,
@@ -74,7 +75,6 @@ from mtirl.api import (
     goal_distances,
     register_task_envs,
 )
-from mtirl.config import param
 from mtirl.vector import WorkerVectorEnv
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY") and sys.platform == "linux":
@@ -375,40 +375,6 @@ class MazeExpert:
         target = self.targets[context.argmax(-1).numpy(), cell[:, 0], cell[:, 1]]
         action = np.clip(self.kp * (target - pos) - self.kd * vel, -1.0, 1.0)
         return torch.as_tensor(np.nan_to_num(action), dtype=torch.float32)
-
-
-@dataclass(frozen=True)
-class MazeConfig:
-    """Settings of a PointMaze suite."""
-
-    horizon: int = param(150, "episode length (steps of 0.01 s)", ge=1)
-    start_noise: float = param(0.25, "uniform noise on the start position, +- this (cells)", ge=0.0,
-                               le=0.4)
-    reward_type: Literal["sparse", "dense"] = param(
-        "sparse", "the true reward: sparse (1 within 0.45 of the goal) or dense (exp(-distance), "
-        "ignoring the walls)", choices=("sparse", "dense"))
-    terminate_on_success: bool = param(True, "end the episode on success (absorbing state after "
-                                       "it); false: run to the horizon")
-    workers: int = param(0, "processes stepping one gymnasium-robotics environment per slot (0 = "
-                         "none: the batched MuJoCo env of this process, the same episodes)", ge=0)
-    threads: int = param(0, "threads (or processes) stepping the batched env's slots (0 = the "
-                         "cores the run may use, at most 2); the episodes do not depend on it",
-                         ge=0)
-    stepping: Literal["threads", "processes"] = param(
-        "processes", "how the batched env's slots are split: threads of this process, or this "
-        "process and forked worker processes (Linux); the episodes do not depend on it",
-        choices=("threads", "processes"))
-    value_map_resolution: int = param(4, "V(s, c) lattice points per cell side", ge=1)
-    render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
-    render_stride: int = param(2, "render every k-th step of an episode (the last step is always "
-                               "drawn)", ge=1)
-
-
-@dataclass(frozen=True)
-class Maze4Config(MazeConfig):
-    """Settings of maze4 (a longer horizon: the far corner takes the expert ~120 steps)."""
-
-    horizon: int = param(300, "episode length (steps of 0.01 s)", ge=1)
 
 
 class PointMazeSuite(Suite):

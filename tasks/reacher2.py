@@ -28,8 +28,7 @@ import math
 import os
 import sys
 import warnings
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -37,9 +36,9 @@ import torch
 from gymnasium.vector import AutoresetMode, SyncVectorEnv, VectorWrapper
 from mtirl_tasks._mujoco_batch import MujocoVectorEnv, make_batch
 from mtirl_tasks._rendering import EpisodeRenderer
+from mtirl_tasks.settings import THETA1_RANGE, VELOCITY_SCALE, Reacher2Config
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
-from mtirl.config import param
 
 
 def _import_reacher() -> type:
@@ -79,10 +78,6 @@ RGBA = ((0.9, 0.2, 0.2, 1.0), (0.2, 0.4, 0.9, 1.0))
 LINK1, LINK2 = 0.1, 0.11
 """Shoulder-to-elbow and elbow-to-fingertip lengths in the Reacher model."""
 OBS_DIM = 6
-VELOCITY_SCALE = 0.1
-"""Joint velocities (up to about 15 rad/s along expert paths) enter the observation times this,
-so that all six numbers are of order one for the networks."""
-THETA1_RANGE = (-3.0, 1.3)
 
 
 def observation(qpos: np.ndarray, qvel: np.ndarray, velocity_scale: float = 1.0) -> np.ndarray:
@@ -353,26 +348,6 @@ class IKExpert:
         err[:, 0] = wrap(err[:, 0])
         action = np.clip(self.kp * err - self.kd * qdot, -1.0, 1.0)
         return torch.as_tensor(action, dtype=torch.float32)
-
-
-@dataclass(frozen=True)
-class Reacher2Config:
-    """Settings of the reacher2 suite."""
-
-    horizon: int = param(50, "episode length (steps of 0.02 s)", ge=1)
-    success_radius: float = param(0.02, "fingertip-target distance at the last step that counts "
-                                  "as success", gt=0.0)
-    theta1_low: float = param(THETA1_RANGE[0], "lower end of the initial shoulder angle (rad)")
-    theta1_high: float = param(THETA1_RANGE[1], "upper end of the initial shoulder angle (rad)")
-    velocity_scale: float = param(VELOCITY_SCALE, "factor on the joint velocities in the "
-                                  "observation (1 = raw rad/s)", gt=0.0)
-    render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
-    threads: int = param(0, "threads (or processes) stepping the MuJoCo slots (0 = the cores the "
-                         "run may use, at most 2); the episodes do not depend on it", ge=0)
-    stepping: Literal["threads", "processes"] = param(
-        "processes", "how the slots are split: threads of this process, or this process and forked "
-        "worker processes (Linux; no wait for Python's lock); the episodes do not depend on it",
-        choices=("threads", "processes"))
 
 
 class Reacher2(Suite):

@@ -59,9 +59,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 from mtirl_tasks._rendering import EpisodeRenderer
+from mtirl_tasks.settings import SawyerConfig
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
-from mtirl.config import param
 from mtirl.errors import MtirlError
 from mtirl.vector import WorkerVectorEnv
 
@@ -351,30 +351,6 @@ class MetaWorldExpert:
             for i, (row, k) in enumerate(zip(o, task)):
                 actions[i] = self.policies[k].get_action(np.concatenate([row, self.goals[k]]))
         return torch.as_tensor(np.clip(actions, -1.0, 1.0), dtype=torch.float32)
-
-
-@dataclass(frozen=True)
-class SawyerConfig:
-    """Settings of a Meta-World suite."""
-
-    horizon: int = param(150, "episode length (Meta-World steps of 12.5 ms)", ge=1)
-    hand_jitter_x: float = param(0.05, "start hand x moves by up to +- this (m)", ge=0.0)
-    hand_jitter_yz: float = param(0.025, "start hand y and z move by up to +- this (m)", ge=0.0)
-    object_jitter: float = param(0.03, "start object xy moves by up to +- this (m) where the "
-                                 "object does not define the goal", ge=0.0)
-    terminate_on_success: bool = param(True, "end the episode at the first success (absorbing "
-                                       "state after it); false: run to the horizon")
-    position_scale: float = param(
-        10.0, "observed positions (hand, objects) multiplied by this: 10 (default) gives "
-        "decimetres, so the few millimetres that separate a success at the 5 cm radius from a "
-        "miss are a visible difference to the networks; 1 = Meta-World's metres", gt=0.0)
-    workers: int = param(2, "processes stepping the environments (0 = this process; vector envs "
-                         "of fewer than 8 slots always run here)", ge=0)
-    camera: str = param("corner", "Meta-World camera for rendered episodes (corner, corner2, "
-                        "corner3, topview, behindGripper, gripperPOV)")
-    render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
-    render_stride: int = param(2, "render every k-th step of an episode (a frame costs ~30 ms "
-                               "in software OpenGL; the last step is always drawn)", ge=1)
 
 
 MIN_SLOTS_PER_WORKER = 4

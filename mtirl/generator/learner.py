@@ -3,58 +3,19 @@ and a TRPO (default) or PPO step. Algorithms hand it trajectories and their own 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import torch
 from torch import nn
 
 from mtirl.api import Steps, SuiteSpec, Trajectories
-from mtirl.config import param
 from mtirl.generator.gae import gae
 from mtirl.generator.policies import make_policy
 from mtirl.generator.ppo import ppo_update
 from mtirl.generator.trpo import trpo_step
 from mtirl.nets import UniqueRowsMLP, forward_from, mlp, state_features, unique_row_groups
 from mtirl.optim import Adam
-
-
-@dataclass(frozen=True)
-class GeneratorConfig:
-    """Settings of the policy-gradient learner shared by the adversarial algorithms."""
-
-    learner: Literal["trpo", "ppo"] = param("trpo", "policy update: trpo (the paper's) or ppo")
-    hidden: tuple[int, ...] = param((128, 128), "policy hidden layer widths")
-    value_hidden: tuple[int, ...] = param((128, 32), "value-function hidden layer widths")
-    gamma: float = param(0.95, "discount factor", ge=0.0, le=1.0)
-    gae_lambda: float = param(0.97, "GAE lambda (1 = Monte-Carlo, 0 = one-step TD)", ge=0.0, le=1.0)
-    value_target: Literal["return", "reward"] = param(
-        "return", "what V_phi regresses on: the lambda-return (default) or the one-step pseudo-"
-        "reward, the paper's algorithm box read literally")
-    value_lr: float = param(1e-3, "Adam learning rate of V_phi (the paper's alpha_phi)", gt=0.0)
-    value_epochs: int = param(5, "passes over the batch per value update", ge=1)
-    value_minibatch: int = param(1024, "value minibatch size (0 = full batch)", ge=0)
-    normalize_advantages: bool = param(True, "standardise advantages per batch")
-    max_kl: float = param(0.01, "TRPO trust region: largest mean KL per step", gt=0.0)
-    cg_damping: float = param(0.1, "TRPO conjugate-gradient damping", ge=0.0)
-    cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
-    backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
-    fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
-    bc_init_steps: int = param(
-        0, "full-batch Adam steps of behaviour cloning on the demonstrations before the first "
-        "policy update (0 = none, the papers' setting)", ge=0)
-    bc_init_lr: float = param(1e-3, "Adam learning rate of the behaviour-cloning warm start", gt=0.0)
-    absorbing_log_pi: Literal["zero", "entropy"] = param(
-        "zero", "log pi in the absorbing state, where no choice is made: zero (default) or minus "
-        "the policy's entropy there, the expected log pi of a step. With continuous actions log pi "
-        "is a density, positive for a narrow policy, and reward terms in log pi (S-GAIL's beta "
-        "log pi, AIRL's) then pay every step before the goal more than a step in the absorbing "
-        "state: entropy gives the absorbing state the same expected term")
-    ppo_lr: float = param(3e-4, "PPO Adam learning rate", gt=0.0)
-    ppo_clip: float = param(0.2, "PPO ratio clip", gt=0.0)
-    ppo_epochs: int = param(4, "PPO epochs per batch", ge=1)
-    ppo_minibatch: int = param(1024, "PPO minibatch size (0 = full batch)", ge=0)
-    ppo_entropy: float = param(0.0, "PPO entropy bonus (the ERC already prices entropy)", ge=0.0)
+from mtirl.settings import GeneratorConfig
 
 
 class ValueFunction(nn.Module):

@@ -1,4 +1,5 @@
 import importlib.metadata as md
+import subprocess
 import sys
 
 import pytest
@@ -76,3 +77,74 @@ def test_describe_all_reads_docstrings_without_importing(fake_plugins):
     assert rows["broken"].ok and rows["broken"].doc == ""
     assert not rows["ghost"].ok and "no_such_module_zzz not found" in rows["ghost"].error
     assert "mtirl_plugins.sgail" not in sys.modules and "broken_plugin_mod" not in sys.modules
+
+
+def test_describe_reads_the_builtins_configs_without_torch_and_agrees_with_loading_them():
+    """`mtirl describe` of every built-in imports only its settings module (no torch, no numpy,
+    no simulator), and what it reads is what importing the plugin gives."""
+    code = (
+        "import sys\n"
+        "from mtirl import registry\n"
+        "found = {(k, n): registry.describe(k, n) for k in ('algorithm', 'suite')"
+        " for n in registry.entries(k)}\n"
+        "heavy = sorted(m for m in ('torch', 'numpy', 'mujoco', 'gymnasium', 'metaworld')"
+        " if m in sys.modules)\n"
+        "assert not heavy, heavy\n"
+        "assert not any(d.imported for d in found.values())\n"
+        "for (k, n), d in found.items():\n"
+        "    cls = registry.load(k, n)\n"
+        "    assert cls.Config is d.config, n\n"
+        "    assert cls.__doc__.strip().splitlines()[0] == d.doc, n\n"
+        "    if k == 'suite':\n"
+        "        assert (dict(cls.run_defaults), dict(cls.algo_defaults)) =="
+        " (d.run_defaults, d.algo_defaults), n\n"
+        "print(len(found))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout) == len(registry.entries("algorithm")) + len(registry.entries("suite"))
+
+
+def test_describe_imports_a_plugin_whose_source_does_not_settle_its_config(fake_plugins, tmp_path):
+    (tmp_path / "light_cfg_mod.py").write_text(
+        "from dataclasses import dataclass\n"
+        "from mtirl.config import param\n\n"
+        "@dataclass(frozen=True)\n"
+        "class LightConfig:\n"
+        "    width: int = param(3, 'a width')\n")
+    (tmp_path / "describe_mod.py").write_text(
+        "from dataclasses import dataclass\n"
+        "from mtirl.api import Suite\n"
+        "from mtirl.config import param\n"
+        "from light_cfg_mod import LightConfig\n\n"
+        "@dataclass(frozen=True)\n"
+        "class HereConfig:\n"
+        "    depth: int = param(2, 'a depth')\n\n"
+        "class Base(Suite):\n"
+        "    '''A base.'''\n"
+        "    Config = LightConfig\n"
+        "    run_defaults = {'success_bar': 0.9}\n\n"
+        "class Static(Base):\n"
+        "    '''Read from the source.'''\n"
+        "    algo_defaults = {'disc_lr': '1e-4'}\n\n"
+        "class Inline(Suite):\n"
+        "    '''Its config is defined here.'''\n"
+        "    Config = HereConfig\n\n"
+        "class Computed(Base):\n"
+        "    '''Its defaults are computed.'''\n"
+        "    run_defaults = dict(success_bar=0.8)\n")
+    for attr in ("Static", "Inline", "Computed"):
+        fake_plugins["mtirl.suites"].append(
+            md.EntryPoint(f"d-{attr.lower()}", f"describe_mod:{attr}", "mtirl.suites"))
+    sys.modules.pop("describe_mod", None)
+    static = registry.describe("suite", "d-static")
+    assert not static.imported and "describe_mod" not in sys.modules
+    assert static.config.__name__ == "LightConfig" and static.doc == "Read from the source."
+    assert (static.run_defaults, static.algo_defaults) == ({"success_bar": 0.9}, {"disc_lr": "1e-4"})
+    inline = registry.describe("suite", "d-inline")
+    assert inline.imported and inline.config.__name__ == "HereConfig"
+    computed = registry.describe("suite", "d-computed")
+    assert computed.imported and computed.run_defaults == {"success_bar": 0.8}
+    sys.modules.pop("describe_mod", None)
+    sys.modules.pop("light_cfg_mod", None)
+    with pytest.raises(UnknownNameError, match="Did you mean d-static"):
+        registry.describe("suite", "d-statik")

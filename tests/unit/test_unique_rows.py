@@ -5,9 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from mtirl import registry
+from mtirl import nets, registry
 from mtirl.api import AlgorithmContext
-from mtirl import nets
 from mtirl.nets import MIN_ROWS, UniqueRowsMLP, forward_from, mlp, unique_row_groups
 from mtirl.runner import RunConfig, RunSpec, algorithm_context
 
