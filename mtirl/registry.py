@@ -2,7 +2,9 @@
 
 Algorithms register in the group ``mtirl.algorithms``, suites in ``mtirl.suites`` and output
 sinks in ``mtirl.sinks``, in the ``pyproject.toml`` of whatever distribution provides them; the
-built-ins do exactly the same.
+built-ins do exactly the same. ``mtirl list`` reads each plugin's docstring from its source
+(:func:`describe_all`), ``mtirl describe`` its config, importing only the module the config comes
+from where the source settles it (:func:`describe`).
 """
 
 from __future__ import annotations
