@@ -4,7 +4,7 @@
 # Usage (from the repository root): bash results/metaworld/run.sh [ITERATIONS] [OUT] [PUSH_SEEDS]
 # The tables of README.md's "Current defaults" section: ITERATIONS=120 for mw-reach2 (S-GAIL,
 # AIRL, InfoGAIL, seeds 0-2) and mw-push2 (PUSH_SEEDS="0"), MT10_ITERATIONS=30 for mw-mt10
-# (seed 0): about 2 hours in all on this machine.
+# (seed 0): about 2.5 hours in all on this machine, one after another.
 set -euo pipefail
 iters=${1:-120}
 out=${2:-runs/metaworld}
