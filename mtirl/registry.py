@@ -156,8 +156,7 @@ def status_all() -> list[Status]:
                 last = traceback.format_exception_only(type(cause), cause)[-1].strip()
                 out.append(Status(entry, False, "", last))
                 continue
-            doc = (cls.__doc__ or "").strip().splitlines()
-            out.append(Status(entry, True, doc[0] if doc else ""))
+            out.append(Status(entry, True, _first_line(cls.__doc__)))
     return out
 
 
@@ -212,8 +211,7 @@ def describe(kind: str, name: str) -> Described:
     if found is not None:
         return found
     cls = load(kind, name)
-    doc = (cls.__doc__ or "").strip().splitlines()
-    return Described(cls.Config, doc[0] if doc else "", dict(getattr(cls, "run_defaults", {})),
+    return Described(cls.Config, _first_line(cls.__doc__), dict(getattr(cls, "run_defaults", {})),
                      dict(getattr(cls, "algo_defaults", {})), imported=True)
 
 
@@ -257,8 +255,7 @@ def _static_described(entry: Entry) -> Described | None:
     if not (isinstance(config, type) and dataclasses.is_dataclass(config)) \
             or not all(isinstance(v, dict) for v in defaults.values()):
         return None
-    doc = (ast.get_docstring(classes[attr]) or "").strip().splitlines()
-    return Described(config, doc[0] if doc else "", defaults["run_defaults"],
+    return Described(config, _first_line(ast.get_docstring(classes[attr])), defaults["run_defaults"],
                      defaults["algo_defaults"], imported=False)
 
 
@@ -364,26 +361,37 @@ def _static_doc(path: str | None, name: str) -> str:
         source = _source(path)
     except (OSError, UnicodeDecodeError):
         return ""
+    node = _definition(_definition_lines(source, name), name) or \
+        _definition(_module_tree(path), name)
+    return _first_line(ast.get_docstring(node)) if node is not None else ""
+
+
+def _definition_lines(source: str, name: str) -> ast.Module | None:
+    """The parsed lines of the top-level ``class``/``def`` `name` alone: from its first line to
+    the next line that starts a new top-level statement; None where that does not parse."""
     match = re.search(rf"^(?:class|def|async def)\s+{re.escape(name)}\b", source, re.MULTILINE)
-    tree = None
-    if match is not None:
-        # the definition runs to the next line that starts a new top-level statement
-        rest = source[match.start():]
-        end = re.search(r"^(?![\s)#]|$)", rest[1:], re.MULTILINE)
-        try:
-            tree = ast.parse(rest if end is None else rest[:end.start() + 1])
-        except SyntaxError:
-            tree = None
-    for candidate in (tree, None):
-        candidate = candidate if candidate is not None else _module_tree(path)
-        if candidate is None:
-            return ""
-        for node in candidate.body:
-            if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) \
-                    and node.name == name:
-                doc = (ast.get_docstring(node) or "").strip().splitlines()
-                return doc[0] if doc else ""
-    return ""
+    if match is None:
+        return None
+    rest = source[match.start():]
+    end = re.search(r"^(?![\s)#]|$)", rest[1:], re.MULTILINE)
+    try:
+        return ast.parse(rest if end is None else rest[:end.start() + 1])
+    except SyntaxError:
+        return None
+
+
+def _definition(tree: ast.Module | None, name: str) -> ast.ClassDef | ast.FunctionDef | \
+        ast.AsyncFunctionDef | None:
+    for node in tree.body if tree is not None else ():
+        if isinstance(node, (ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) \
+                and node.name == name:
+            return node
+    return None
+
+
+def _first_line(doc: str | None) -> str:
+    lines = (doc or "").strip().splitlines()
+    return lines[0] if lines else ""
 
 
 @functools.cache
