@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import json
 import types
 import typing
@@ -63,8 +64,14 @@ def validate(config: Any, prefix: str = "") -> None:
 
 
 def _field_type(cls: type, name: str) -> Any:
-    hints = typing.get_type_hints(cls)
-    return hints[name]
+    return _type_hints(cls)[name]
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    # resolved once per class: the annotations are strings (``from __future__ import
+    # annotations``), and resolving them for every field costs ``mtirl describe`` 50 ms
+    return typing.get_type_hints(cls)
 
 
 def _coerce(text: str, tp: Any, key: str) -> Any:

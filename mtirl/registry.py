@@ -373,9 +373,10 @@ def _definition_lines(source: str, name: str) -> ast.Module | None:
     if match is None:
         return None
     rest = source[match.start():]
-    end = re.search(r"^(?![\s)#]|$)", rest[1:], re.MULTILINE)
+    body = rest.find("\n") + 1  # the search starts on the line after the definition's first
+    end = re.search(r"^(?![\s)#]|$)", rest[body:], re.MULTILINE) if body else None
     try:
-        return ast.parse(rest if end is None else rest[:end.start() + 1])
+        return ast.parse(rest if end is None else rest[:body + end.start()])
     except SyntaxError:
         return None
 

@@ -79,6 +79,23 @@ def test_describe_all_reads_docstrings_without_importing(fake_plugins):
     assert "mtirl_plugins.sgail" not in sys.modules and "broken_plugin_mod" not in sys.modules
 
 
+def test_list_parses_only_each_plugins_own_lines():
+    source = ('"""Module."""\nimport torch\n\n\nclass Algo(\n    Base,\n):\n    """First line.\n\n'
+              '    More."""\n\n    # a comment\n    x = 1\n\n@decorator\ndef after():\n    pass\n')
+    tree = registry._definition_lines(source, "Algo")
+    assert [type(n).__name__ for n in tree.body] == ["ClassDef"]  # not the import, not after()
+    assert registry._first_line(registry.ast.get_docstring(tree.body[0])) == "First line."
+    # every built-in's docstring comes from its own lines, not from parsing its whole module
+    for kind in registry.GROUPS:
+        for entry in registry.entries(kind).values():
+            module_name, _, attr = entry.value.partition(":")
+            spec = registry.importlib.util.find_spec(module_name)
+            name = attr.split(".")[-1]
+            node = registry._definition(registry._definition_lines(
+                registry._source(spec.origin), name), name)
+            assert node is not None, entry
+
+
 def test_describe_reads_the_builtins_configs_without_torch_and_agrees_with_loading_them():
     """`mtirl describe` of every built-in imports only its settings module (no torch, no numpy,
     no simulator), and what it reads is what importing the plugin gives."""
@@ -86,7 +103,7 @@ def test_describe_reads_the_builtins_configs_without_torch_and_agrees_with_loadi
         "import sys\n"
         "from mtirl import registry\n"
         "found = {(k, n): registry.describe(k, n) for k in ('algorithm', 'suite')"
-        " for n in registry.entries(k)}\n"
+        " for n, e in registry.entries(k).items() if e.distribution == 'mtirl'}\n"
         "heavy = sorted(m for m in ('torch', 'numpy', 'mujoco', 'gymnasium', 'metaworld')"
         " if m in sys.modules)\n"
         "assert not heavy, heavy\n"
@@ -101,7 +118,11 @@ def test_describe_reads_the_builtins_configs_without_torch_and_agrees_with_loadi
         "print(len(found))\n")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    assert int(result.stdout) == len(registry.entries("algorithm")) + len(registry.entries("suite"))
+    # (the built-ins only: an installed third-party plugin, such as the example package's grid4,
+    # may define its config beside its environment and be imported)
+    builtins = sum(e.distribution == "mtirl" for k in ("algorithm", "suite")
+                   for e in registry.entries(k).values())
+    assert int(result.stdout) == builtins >= 15  # 8 algorithms, 7 suites
 
 
 def test_describe_imports_a_plugin_whose_source_does_not_settle_its_config(fake_plugins, tmp_path):
