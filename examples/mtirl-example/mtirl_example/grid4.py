@@ -216,8 +216,10 @@ class Grid4(Suite):
 
     def __init__(self, config: Grid4Config | None = None) -> None:
         super().__init__(config or Grid4Config())
+        # finite_states: observations are one-hot cells, so the networks evaluate each distinct
+        # input row once per pass (the framework's run.unique_rows)
         self.spec = SuiteSpec("grid4", TASKS, gym.spaces.Box(0.0, 1.0, (N * N,), np.float32),
-                              gym.spaces.Discrete(4), self.config.horizon)
+                              gym.spaces.Discrete(4), self.config.horizon, finite_states=True)
 
     def make_env(self, envs_per_task: int, seed: int) -> Grid4Env:
         return Grid4Env(np.repeat(np.arange(len(TASKS)), envs_per_task), self.config.horizon, seed)
