@@ -138,8 +138,8 @@ def mtirl_run(case: dict[str, Any], variant: str, seed: int, out: Path) -> dict[
 
 def _median(runs: list[dict[str, Any]], key: str, field: str) -> tuple[float | None, str]:
     vals = [r[key][field] for r in runs if r.get(key) and r[key].get(field) is not None]
-    if len(vals) < len(runs) or not vals:
-        return None, f"{len(vals)}/{len(runs)} runs"
+    if len(vals) < len(runs) or not vals:  # (the text follows "not held in")
+        return None, f"{len(runs) - len(vals)}/{len(runs)} runs"
     return statistics.median(vals), f"{min(vals):,.0f}-{max(vals):,.0f}" if field == "env_steps" \
         else f"{min(vals):.1f}-{max(vals):.1f}"
 
@@ -245,7 +245,12 @@ def main() -> None:
     parser.add_argument("--only", choices=[c["suite"] for c in CASES], default=None,
                         help="run this case only; the other cases stay as peer.json has them")
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
+    parser.add_argument("--markdown-only", action="store_true",
+                        help="rewrite peer.md from the peer.json already there (runs nothing)")
     args = parser.parse_args()
+    if args.markdown_only:
+        write(json.loads((args.out / "peer.json").read_text()), args.out)
+        return
     torch.set_num_threads(1)
     subprocess.run(["bash", str(PEER / "setup_venv.sh")], check=True)
 

@@ -9,7 +9,8 @@ cache, `iterations` iterations of collect + update after one warm-up iteration; 
 seconds per iteration are the median over its iterations, and the row's the median over
 `repeats` processes. Peak memory is the process's maximum resident set (``ru_maxrss``), torch and
 the simulators' libraries included; the row "import only" gives that baseline. Writes
-``scaling.{json,md}``.
+``scaling.{json,md}``. ``grid4`` is the example plugin package's suite: ``pip install
+./examples/mtirl-example`` first.
 """
 
 from __future__ import annotations
@@ -74,6 +75,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     args = parser.parse_args()
+    from mtirl import registry  # (torch-free)
+
+    missing = sorted({s for s, _ in TASKS + EPISODES} - set(registry.entries("suite")))
+    if missing:
+        raise SystemExit(f"error: suite(s) {', '.join(missing)} not installed"
+                         + (" (grid4: pip install ./examples/mtirl-example)"
+                            if "grid4" in missing else ""))
     baseline = point("none", 0, 0)["peak_mb"]
     by_tasks = [dict(row(s, 0, args.iterations, args.repeats), tasks=n) for s, n in TASKS]
     by_episodes = [row(s, k, args.iterations, args.repeats) for s, ks in EPISODES for k in ks]

@@ -19,6 +19,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,7 @@ MTIRL = str(Path(sys.executable).with_name("mtirl"))
 COMMANDS = [["--help"], ["list"], ["list", "--check"], ["describe", "sgail"],
             ["describe", "infogail"], ["describe", "run"], ["describe", "grid2"],
             ["describe", "reacher2"], ["describe", "mw-reach2"]]
+STACK = ("typer", "rich")
 TARGET = 0.5
 """Seconds that `--help`, `list` and `describe` should stay under (`list --check` imports every
 plugin, torch and the simulators included, and is not held to it)."""
@@ -62,7 +64,9 @@ def main() -> None:
     args = parser.parse_args()
     timed(["--help"])  # warm the file cache once
     result: dict[str, Any] = {"machine": machine(), "command": f"python benchmarks/startup.py "
-                              f"--repeats {args.repeats} --runs {args.runs}", "commands": {}}
+                              f"--repeats {args.repeats} --runs {args.runs}", "commands": {},
+                              # the command line's stack, whose start-up the commands pay
+                              "versions": {name: metadata.version(name) for name in STACK}}
     # the floor: the interpreter's own start-up, and with the command line's libraries
     result["python"] = {
         "python -c pass": spread([timed(["-c", "pass"], [sys.executable])
@@ -88,7 +92,8 @@ def main() -> None:
 
     md = ["# Start-up and whole-process time", "",
           f"Command: `{result['command']}`. Wall time of a fresh `mtirl` process, seconds, "
-          f"median (min-max); target: `--help`, `list` and `describe` under {TARGET} s.", "",
+          f"median (min-max); target: `--help`, `list` and `describe` under {TARGET} s. "
+          + ", ".join(f"{k} {v}" for k, v in result["versions"].items()) + ".", "",
           "| command | seconds | under the target |", "|---|---:|---|"]
     md += [f"| `{k}` | {cell(v)} | (the floor) |" for k, v in result["python"].items()]
     md += [f"| `mtirl {k}` | {cell(v)} | "
