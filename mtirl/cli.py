@@ -16,7 +16,7 @@ from rich.table import Table
 
 from mtirl import registry
 from mtirl.config import describe_rows, parse_set_options
-from mtirl.errors import MtirlError
+from mtirl.errors import MtirlError, UnknownNameError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="mtirl: multitask inverse reinforcement learning benchmarks.")
@@ -64,16 +64,12 @@ def describe(name: Annotated[str, typer.Argument(help="an algorithm or suite nam
     try:
         if name == "run":
             cls, title, doc = RunConfig, "run (keys are set as run.<key>)", RunConfig.__doc__ or ""
-        elif name in registry.entries("algorithm"):
-            found = registry.describe("algorithm", name)
-            cls, title, doc = found.config, f"algorithm {name}", found.doc
-        elif name in registry.entries("suite"):
-            found = registry.describe("suite", name)
-            cls, title, doc = found.config, f"suite {name} (keys are set as suite.<key>)", found.doc
-            run_defaults, algo_defaults = found.run_defaults, found.algo_defaults
         else:
-            registry.load_algorithm(name)  # raises with suggestions
-            return
+            kind, found = _described(name)
+            cls, doc = found.config, found.doc
+            title = f"algorithm {name}" if kind == "algorithm" else \
+                f"suite {name} (keys are set as suite.<key>)"
+            run_defaults, algo_defaults = found.run_defaults, found.algo_defaults
         rows = describe_rows(cls)
     except MtirlError as exc:
         raise _fail(exc) from None
@@ -88,6 +84,19 @@ def describe(name: Annotated[str, typer.Argument(help="an algorithm or suite nam
     if algo_defaults:
         console.print("algorithm defaults of this suite (where the algorithm has the key): " +
                       ", ".join(f"{k}={v}" for k, v in algo_defaults.items()), soft_wrap=True)
+
+
+def _described(name: str) -> tuple[str, registry.Described]:
+    """The kind of `name` and what :func:`mtirl.registry.describe` reads of it (each group's
+    entry points read once); unknown everywhere: the algorithm group's error, with its
+    suggestions."""
+    unknown: list[UnknownNameError] = []
+    for kind in ("algorithm", "suite"):
+        try:
+            return kind, registry.describe(kind, name)
+        except UnknownNameError as exc:
+            unknown.append(exc)
+    raise unknown[0]
 
 
 @app.command()

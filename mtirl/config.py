@@ -70,7 +70,8 @@ def _field_type(cls: type, name: str) -> Any:
 @functools.cache
 def _type_hints(cls: type) -> dict[str, Any]:
     # resolved once per class: the annotations are strings (``from __future__ import
-    # annotations``), and resolving them for every field costs ``mtirl describe`` 50 ms
+    # annotations``), and resolving them again for every field made listing S-GAIL's config
+    # (``mtirl describe sgail``) take 8 ms instead of 1
     return typing.get_type_hints(cls)
 
 

@@ -99,7 +99,12 @@ def load(kind: str, name: str) -> Any:
     table = entries(kind)
     if name not in table:
         raise _unknown(kind, name, list(table))
-    entry = table[name]
+    return _load_entry(table[name])
+
+
+def _load_entry(entry: Entry) -> Any:
+    """:func:`load` of an entry already looked up."""
+    kind, name = entry.kind, entry.name
     try:
         obj = _import(entry.value)
     except Exception as exc:  # a plugin's import error is reported, never swallowed
@@ -210,7 +215,7 @@ def describe(kind: str, name: str) -> Described:
     found = _static_described(table[name])
     if found is not None:
         return found
-    cls = load(kind, name)
+    cls = _load_entry(table[name])
     return Described(cls.Config, _first_line(cls.__doc__), dict(getattr(cls, "run_defaults", {})),
                      dict(getattr(cls, "algo_defaults", {})), imported=True)
 
