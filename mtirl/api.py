@@ -334,7 +334,15 @@ class TabularMDP:
     which every episode that ended at a terminal state continues, as in ``absorbing`` mode.
     Dynamics are per task, because where an episode ends depends on the task: under task k, a
     step that ends the episode (reaching the goal) leads to the absorbing state, which leads to
-    itself. The true reward is the suite's own per-step reward, 0 in the absorbing state.
+    itself. :meth:`shared_next_state` joins them into one MDP in which every task's goal ends
+    the episode (the reward measures' primary dynamics: a reward must pick its own goal there).
+
+    The true reward is the suite's own per-step reward, 0 in the absorbing state, and it must
+    **name the task**: ``reward[k]`` differs from ``reward[j]`` on the steps that achieve task k
+    (for a goal task, for example, +1 on the step that enters goal k and 0 elsewhere). Two tasks
+    whose true rewards are one table cannot be told apart by any reward measure, and a reward
+    that ignores the task would score perfectly on both. :func:`mtirl.testing.check_suite`
+    checks it.
 
     Fields (K = tasks, S = states with the absorbing one, A = actions, d = observation size):
         obs: float32 [S, d], the observation of each state (zeros for the absorbing state).
@@ -380,6 +388,24 @@ class TabularMDP:
     @property
     def n_actions(self) -> int:
         return int(np.shape(self.next_state)[2])
+
+    def shared_next_state(self) -> np.ndarray | None:
+        """The tasks' dynamics as one MDP, int64 [S, A]: a step that ends the episode under any
+        task leads to the absorbing state, every other step to the successor the tasks agree on.
+        None where two tasks disagree on a successor that is not the absorbing state (their
+        dynamics differ beyond where episodes end)."""
+        cached = self.__dict__.get("_shared", False)
+        if cached is not False:
+            return cached
+        nxt = np.asarray(self.next_state)
+        absorbing_state = self.n_states - 1
+        ends = (nxt == absorbing_state).any(0)
+        live = np.where(nxt == absorbing_state, -1, nxt)
+        first = live.max(0)
+        agree = ((live == first[None]) | (live < 0)).all(0)
+        shared = None if not agree[~ends].all() else np.where(ends, absorbing_state, first)
+        object.__setattr__(self, "_shared", shared)
+        return shared
 
     def index(self, obs: np.ndarray, absorbing: np.ndarray | None = None) -> np.ndarray:
         """State indices [B] of observations [B, d] (absorbing flags [B] take precedence);

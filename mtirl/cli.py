@@ -249,6 +249,30 @@ def _at_bar(summary: dict[str, Any], name: str) -> bool:
     return reaches(summary["final"][name]["success"], summary["success_bar"])
 
 
+def print_reward_table(summary: dict[str, Any], names: list[str]) -> None:
+    """The learned reward's primary measures per task, each beside its controls (where the run
+    measured them: suites with a table, methods that learn a reward)."""
+    from mtirl.report import CONTROLS, METHOD_CONTROLS, PRIMARY
+
+    if not all(f"{m}" in summary["final"][n] for n in names for m in PRIMARY):
+        return
+    columns = [("learned", "")] + list(METHOD_CONTROLS) + [(f"ctl_{c}", w) for c, w in CONTROLS]
+    heads = {"learned": "learned", "wrong_context": "wrong c", "task_blind": "blind",
+             "ctl_constant": "-1", "ctl_constant_pos": "+1", "ctl_random": "random",
+             "ctl_true": "true", "ctl_other_task": "other"}
+    what = {"reward_epic": "EPIC", "reward_dard": "DARD", "reward_vi_success": "VI"}
+    table = Table("task", "", *[heads[c] for c, _ in columns], box=None,
+                  title="learned reward and its controls (EPIC, DARD: 0 best; VI success on the "
+                  "shared dynamics: 1 best)", title_justify="left")
+    for n in names:
+        f = summary["final"][n]
+        for m in PRIMARY:
+            cells = [f.get(m if c == "learned" else f"{m}__{c}") for c, _ in columns]
+            table.add_row(n if m == PRIMARY[0] else "", what[m],
+                          *["-" if v is None else f"{v:.2f}" for v in cells])
+    console.print(table)
+
+
 def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None:
     """The report printed after `mtirl run`: final evaluation table, the bar, where files went."""
     trials = summary["eval_trials"]
@@ -262,6 +286,7 @@ def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None
                       f"{f['success_all_starts']:.1%}" if "success_all_starts" in f else "-",
                       f"{f['return']:.2f}", "ok" if _at_bar(summary, n) else "[red]below[/]")
     console.print(table)
+    print_reward_table(summary, names)
     fb = summary["first_bar"]
     if fb:
         console.print(f"every task first reached {bar:.1%} at iteration "

@@ -81,6 +81,23 @@ def _is_reward_measure(quantity: str) -> bool:
     return quantity.startswith(("reward_", "policy_success_"))
 
 
+_CONTROL_SUFFIXES = ("wrong_context", "task_blind")
+
+
+def _control_of(quantity: str) -> str | None:
+    """The control a reward-measure quantity belongs to (``wrong_context``, ``task_blind``,
+    ``ctl_<name>``: :mod:`mtirl.reward_metrics`), or None for the method's own measure."""
+    last = quantity.rsplit("__", 1)[-1] if "__" in quantity else ""
+    return last if last in _CONTROL_SUFFIXES or last.startswith("ctl_") else None
+
+
+def _measure_view(quantity: str) -> str:
+    """The view a reward-measure quantity is drawn in: the measure and convention, with its
+    controls beside the method's own line."""
+    control = _control_of(quantity)
+    return quantity[: -len(control) - 2] if control else quantity
+
+
 def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
               metric_keys: Sequence[str] = (),
               episodes: Sequence[tuple[str, int]] = (),
@@ -140,7 +157,10 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
                           unit_range=True)] if train_success else [])
         views += [_series([p], p.removeprefix("train/")) for p in sorted(training)]
         tabs.append(rrb.Grid(*views, name="training"))
-    measures = {q: paths for q, paths in evals.items() if _is_reward_measure(q)}
+    measures: dict[str, list[str]] = {}
+    for q, paths in evals.items():
+        if _is_reward_measure(q):
+            measures.setdefault(_measure_view(q), []).extend(paths)
     if measures:
         tabs.append(rrb.Grid(*[_series(paths, q.replace("_", " "), unit_range="success" in q)
                                for q, paths in measures.items()], name="reward recovery"))
@@ -270,7 +290,18 @@ class Recorder:
         quantities, a palette colour for the others."""
         parts = key.split("/")
         tasks = {t.name: t for t in self.spec.tasks}
-        if len(parts) == 3 and parts[0] in ("eval", "train") and parts[1] in tasks:
+        control = _control_of(parts[2]) if len(parts) == 3 else None
+        if len(parts) == 3 and parts[0] == "eval" and parts[1] in tasks and control:
+            # a control beside the method's line: the task's colour faded for the method's own
+            # controls, greys for the fixed ones, named by what it is
+            task = tasks[parts[1]]
+            if control.startswith("ctl_"):
+                grey = 90 + 25 * (sum(map(ord, control)) % 6)
+                rgba = (grey, grey, grey, 255)
+            else:
+                rgba = tuple(int(0.45 * c + 0.55 * 255) for c in task.color) + (255,)
+            style = rr.SeriesLines(colors=[rgba], names=[f"{task.name}: {control.replace('_', ' ')}"])
+        elif len(parts) == 3 and parts[0] in ("eval", "train") and parts[1] in tasks:
             task = tasks[parts[1]]
             style = rr.SeriesLines(colors=[_rgba(task.color)], names=[task.name])
         else:

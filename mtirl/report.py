@@ -25,12 +25,29 @@ REPS = 2000
 
 REWARD_MEASURES = (
     ("reward_epic", "learned reward: EPIC distance to the true reward (0 best)"),
-    ("reward_pearson", "learned reward: Pearson distance, no canonicalisation (0 best)"),
+    ("reward_dard", "learned reward: DARD distance to the true reward (0 best)"),
     ("reward_vi_success", "learned reward: value-iteration policy, every start"),
+    ("reward_pearson", "learned reward: Pearson distance, no canonicalisation (0 best)"),
+    ("reward_epic__feasible", "learned reward: EPIC, every feasible transition (0 best)"),
+    ("reward_epic__all", "learned reward: EPIC, every triple (0 best)"),
+    ("reward_dard__feasible", "learned reward: DARD, every feasible transition (0 best)"),
+    ("reward_vi_success__zero", "learned reward: value iteration, absorbing state worth 0"),
+    ("reward_vi_success__pertask", "learned reward: value iteration, each task's own dynamics"),
     ("reward_vi_success_shifted", "learned reward on the shifted layout: value iteration, every start"),
     ("policy_success_shifted", "the policy itself on the shifted layout, every start"),
 )
-"""Reward-recovery measures (:mod:`mtirl.reward_metrics`), reported where the runs have them."""
+"""Reward-recovery measures (:mod:`mtirl.reward_metrics`), reported where the runs have them.
+The first three are the primary ones: the shared dynamics (either goal ends the episode),
+transitions an episode can meet, the absorbing state worth its own reward for ever."""
+
+PRIMARY = ("reward_epic", "reward_dard", "reward_vi_success")
+METHOD_CONTROLS = (("wrong_context", "read under another task's context"),
+                   ("task_blind", "task-blind (averaged over contexts)"))
+CONTROLS = (("constant", "constant -1"), ("constant_pos", "constant +1"),
+            ("random", "uniform random"), ("true", "the task's true reward"),
+            ("other_task", "the other tasks' true rewards"))
+"""The controls :mod:`mtirl.reward_metrics` logs beside every method (its names, with the words
+the report uses for them)."""
 
 
 def _runs(folder: Path) -> list[dict[str, Any]]:
@@ -77,15 +94,12 @@ def make_report(folder: Path) -> list[Path]:
                     ("success_all_starts", "greedy, every start"),
                     *REWARD_MEASURES)
         for key, what in measures:
-            if not all(key in r["final"][t] for r in rs for t in tasks):
-                continue
-            scores = np.array([[r["final"][t][key] for t in tasks] for r in rs])  # [seeds, tasks]
-            for i, task in enumerate(tasks + ["all tasks"]):
-                s = scores if task == "all tasks" else scores[:, i:i + 1]
-                mean, lo, hi, iqm, _ = _interval(s)
-                rows.append({"variant": label, "suite": suite, "task": task, "measure": what,
-                             "seeds": len(rs), "mean": mean, "ci_low": lo, "ci_high": hi, "iqm": iqm,
-                             "per_seed": " ".join(f"{v:.3f}" for v in s.mean(1))})
+            if all(key in r["final"][t] for r in rs for t in tasks):
+                rows.extend(_per_task_rows(label, suite, tasks, rs, key, what))
+        for key, what in [(f"{m}__{c}", f"{dict(REWARD_MEASURES)[m]}, {words}")
+                          for c, words in METHOD_CONTROLS for m in PRIMARY]:
+            if all(key in r["final"][t] for r in rs for t in tasks):
+                rows.append(_row(label, suite, tasks, rs, key, what))
         bars = [r["first_bar"] for r in rs]
         reached = [b for b in bars if b]
         rows.append({"variant": label, "suite": suite, "task": "all tasks",
@@ -93,6 +107,8 @@ def make_report(folder: Path) -> list[Path]:
                      "seeds": len(rs), "mean": len(reached) / len(rs), "ci_low": float("nan"),
                      "ci_high": float("nan"), "iqm": float("nan"),
                      "per_seed": " ".join(str(b["iteration"]) if b else "-" for b in bars)})
+
+    rows += _control_rows(groups)
 
     csv_path = folder / "table.csv"
     with csv_path.open("w", newline="") as fh:
@@ -115,6 +131,42 @@ def make_report(folder: Path) -> list[Path]:
     md_path.write_text("\n".join(md) + "\n")
     curves = _curves(folder, groups)
     return [md_path, csv_path, curves]
+
+
+def _per_task_rows(label: str, suite: str, tasks: list[str], rs: list[dict[str, Any]], key: str,
+                   what: str) -> list[dict[str, Any]]:
+    """One row per task and one over all tasks of measure `key` over the runs `rs`."""
+    scores = np.array([[r["final"][t][key] for t in tasks] for r in rs])  # [seeds, tasks]
+    rows = []
+    for i, task in enumerate(tasks + ["all tasks"]):
+        s = scores if task == "all tasks" else scores[:, i:i + 1]
+        mean, lo, hi, iqm, _ = _interval(s)
+        rows.append({"variant": label, "suite": suite, "task": task, "measure": what,
+                     "seeds": len(rs), "mean": mean, "ci_low": lo, "ci_high": hi, "iqm": iqm,
+                     "per_seed": " ".join(f"{v:.3f}" for v in s.mean(1))})
+    return rows
+
+
+def _row(label: str, suite: str, tasks: list[str], rs: list[dict[str, Any]], key: str,
+         what: str) -> dict[str, Any]:
+    """The all-tasks row of measure `key` (the method's controls: one row each)."""
+    return _per_task_rows(label, suite, tasks, rs, key, what)[-1]
+
+
+def _control_rows(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Per suite, the fixed controls' primary measures (the same in every run of the suite: a
+    function of its table alone), as rows of their own, ``control: <name>``."""
+    rows = []
+    for suite in sorted({s for _, s in groups}):
+        rs = next(rs for (_, s), rs in sorted(groups.items()) if s == suite)
+        tasks = list(rs[0]["final"])
+        for name, words in CONTROLS:
+            for m in PRIMARY:
+                key = f"{m}__ctl_{name}"
+                if all(key in rs[0]["final"][t] for t in tasks):
+                    rows.extend(_per_task_rows(f"control: {words}", suite, tasks, rs[:1], key,
+                                               dict(REWARD_MEASURES)[m]))
+    return rows
 
 
 TABLE_NOTE = ("mean [95% CI]: the mean over seeds of the final greedy success with rliable's 95% "

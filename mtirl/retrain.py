@@ -15,8 +15,16 @@ the recording and summary.json are those of any run. ``--suite`` / ``--set suite
 retrain on another suite with the same tasks and spaces, e.g. grid2's ``layout=shifted``: does
 the reward transfer to dynamics the demonstrator never saw?
 
+Controls (``--set reward=...``), so that a retrained success says how much of it the learned
+reward earned: ``constant`` pays 0 on every step, absorbing rows included (no signal at all: what
+the fresh generator reaches by itself); ``true`` pays the suite's own reward of each step (the
+environment's, 0 after the episode ended), the ceiling for this generator and budget. ``learned``
+(default) is the source's reward. The source run is loaded for every choice (its tasks, contexts
+and generator settings).
+
 The result is written to ``RUN_DIR/retrain/<suite>/seed<k>/`` (``<suite>`` followed by
-``-key=value`` for each ``suite.*`` override) unless another folder is given.
+``-key=value`` for each ``suite.*`` override, and ``-reward=<control>`` for a control) unless
+another folder is given.
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -52,6 +60,10 @@ class RetrainConfig:
     """Settings of a retrain."""
 
     source: str = param("", "the run folder whose learned reward is frozen")
+    reward: Literal["learned", "constant", "true"] = param(
+        "learned", "what each generated step is paid: learned (the source's frozen reward), "
+        "constant (0 everywhere: the no-signal control) or true (the suite's own reward: the "
+        "ceiling control)", choices=("learned", "constant", "true"))
     generator: GeneratorConfig = param(
         factory=GeneratorConfig, doc="the fresh policy-gradient learner (default: the source "
         "run's own settings; bc_init_steps is 0, there are no demonstrations)")
@@ -94,8 +106,13 @@ class Retrain(Algorithm):
         if generated is None:
             raise MtirlError("retrain needs generated rollouts")
         steps = generated.flat()
-        r = self.reward(steps.obs, steps.actions, steps.next_obs, steps.done, steps.context,
-                        absorbing=steps.absorbing, next_absorbing=steps.next_absorbing)
+        if self.config.reward == "true":
+            r = generated.reward[generated.valid]
+        elif self.config.reward == "constant":
+            r = torch.zeros(int(generated.valid.sum()))
+        else:
+            r = self.reward(steps.obs, steps.actions, steps.next_obs, steps.done, steps.context,
+                            absorbing=steps.absorbing, next_absorbing=steps.next_absorbing)
         rewards = torch.zeros_like(generated.reward)
         rewards[generated.valid] = r
         metrics = {"reward/mean": r.mean().item(), "reward/std": r.std().item() if len(r) > 1 else 0.0}
@@ -206,6 +223,8 @@ def resolve_retrain(run_dir: Path | str, *, suite: str | None = None,
     run_spec = RunSpec("retrain", name, seed, run_cfg, algo_cfg, suite_cfg,
                        label=f"retrain-{src.name}")
     tag = name + "".join(f"-{k}={v}" for k, v in sorted(suite_over.items()))
+    if algo_cfg.reward != "learned":
+        tag += f"-reward={algo_cfg.reward}"
     path = out if out is not None else source.path / "retrain" / tag / f"seed{seed}"
     return RetrainSpec(source, run_spec, target, path)
 

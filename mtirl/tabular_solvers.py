@@ -69,10 +69,13 @@ def state_visitation(pi: np.ndarray, next_state: np.ndarray, start: np.ndarray) 
 
 
 def success_from_every_start(table: TabularMDP, task: int, policy: np.ndarray,
-                             horizon: int) -> float:
+                             horizon: int, next_state: np.ndarray | None = None) -> float:
     """The fraction of task `task`'s start states (start probability > 0) from which the
     deterministic `policy` ([S] actions, or [H, S] per step) achieves the task within `horizon`
-    steps under the task's dynamics."""
+    steps under the task's dynamics, or under `next_state` [S, A] where given (the shared
+    dynamics of :meth:`mtirl.api.TabularMDP.shared_next_state`, in which another task's goal
+    ends the episode without success)."""
+    nxt = table.next_state[task] if next_state is None else np.asarray(next_state)
     starts = np.flatnonzero(table.start[task] > 0)
     state = starts.copy()
     done = np.zeros(len(starts), dtype=bool)
@@ -80,5 +83,5 @@ def success_from_every_start(table: TabularMDP, task: int, policy: np.ndarray,
     for t in range(horizon):
         act = policy[t][state] if policy.ndim == 2 else policy[state]
         done |= table.success[task, state, act]
-        state = table.next_state[task, state, act]
+        state = nxt[state, act]
     return float(done.mean())

@@ -259,7 +259,49 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
         return ""
 
     checks.run("scene and value map agree with the spec", extras)
+
+    def true_rewards() -> str:
+        table = s.tabular()
+        if table is None:
+            return "no tabular MDP"
+        return check_true_rewards(s, table)
+
+    checks.run("the tabular true rewards name their tasks (reward measures and controls)",
+               true_rewards)
     return checks.finish(raise_on_failure)
+
+
+TRUE_REWARD_MARGIN = 0.3
+"""How much worse than a task's own true reward every control must score on each primary
+measure (EPIC and DARD distances, shared-dynamics value-iteration success)."""
+
+
+def check_true_rewards(suite: Suite, table: Any = None, *, gamma: float = 0.95) -> str:
+    """A suite's tabular true rewards name their tasks: on every task the task's own true reward
+    scores EPIC 0, DARD 0 and value-iteration success 1 on the shared dynamics, and every fixed
+    control (a constant, a random reward, another task's true reward) at least
+    ``TRUE_REWARD_MARGIN`` worse on each. Raises ``AssertionError`` naming the first miss."""
+    from mtirl.reward_metrics import CONTROLS, PRIMARY, reference
+
+    table = suite.tabular() if table is None else table
+    _require(table.shared_next_state() is not None,
+             "the tasks' dynamics differ beyond where episodes end (no shared MDP)")
+    ref = reference(suite, None, table, gamma)
+    for name in ref.task_names:
+        got = {m: ref.controls[f"eval/{name}/{m}__ctl_true"] for m in PRIMARY}
+        _require(got["reward_epic"] < 1e-6 and got["reward_dard"] < 1e-6
+                 and got["reward_vi_success"] == 1.0,
+                 f"task {name}: its own true reward scores {got} (EPIC 0, DARD 0, VI 1 expected)")
+        for control in CONTROLS:
+            if control == "true" or (control == "other_task" and table.n_tasks < 2):
+                continue
+            for m in PRIMARY:
+                v = ref.controls[f"eval/{name}/{m}__ctl_{control}"]
+                worse = (1.0 - v if m == "reward_vi_success" else v) >= TRUE_REWARD_MARGIN
+                _require(worse, f"task {name}: the {control} control scores {m} {v:.3f}, not "
+                         f"{TRUE_REWARD_MARGIN} worse than the true reward (do the tasks' true "
+                         "rewards differ where they matter?)")
+    return f"{len(ref.task_names)} tasks against {len(CONTROLS) - 1} controls"
 
 
 def _info_keys(info: Any, n: int, needs_position: bool) -> None:

@@ -13,6 +13,14 @@ and its reward is a parameter too:
 
     r_k(s) = theta_k[s]                                       theta [K, S], initialised to 0
 
+or with ``features=state_action`` one-hot features phi(s, a) (the absorbing state A keeps one
+feature for all its actions, since nothing is chosen there):
+
+    r_k(s, a) = theta_k[s, a],  theta_k[A, a] = theta_k[A]   theta [K, S, A], initialised to 0
+
+Everything below holds for either with r_k(s, a) in place of r_k(s) and the visitations of
+(s, a) pairs, D_t(s) pi_t(a | s), in place of those of states (summed over a at A).
+
 Soft value iteration under task k's dynamics s' = f_k(s, a), horizon H (the suite's), discount
 gamma (``mtirl.tabular_solvers.soft_value_iteration``):
 
@@ -126,8 +134,10 @@ class MCEIRL(Algorithm):
             raise ConfigError(f"the tabular MDP has {self.table.n_tasks} tasks, the suite "
                               f"{self.spec.n_tasks}")
         self.lookup = _StateLookup(self.table)
-        self.theta = torch.nn.Parameter(torch.zeros(self.table.n_tasks, self.table.n_states,
-                                                    dtype=torch.float64))
+        self.per_action = self.config.features == "state_action"
+        shape = (self.table.n_tasks, self.table.n_states) + (
+            (self.table.n_actions,) if self.per_action else ())
+        self.theta = torch.nn.Parameter(torch.zeros(shape, dtype=torch.float64))
         opt = Adam if self.config.optimizer == "adam" else torch.optim.SGD
         self.opt = opt([self.theta], lr=self.config.lr)
         self._plan()
@@ -137,7 +147,8 @@ class MCEIRL(Algorithm):
     def _soft(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """pi [H, S, A] and V [H + 1, S] of soft value iteration on r_k(s) = theta_k[s]."""
         r = self.theta.detach()[k].numpy()
-        reward = np.broadcast_to(r[:, None], (self.table.n_states, self.table.n_actions))
+        reward = r if self.per_action else np.broadcast_to(
+            r[:, None], (self.table.n_states, self.table.n_actions))
         return soft_value_iteration(reward, self.table.next_state[k], self.config.gamma,
                                     self.spec.horizon)
 
@@ -171,24 +182,36 @@ class MCEIRL(Algorithm):
         acted = expert.acted.numpy()
         actions = expert.actions.numpy()
         tasks = [k for k in range(self.table.n_tasks) if (task == k).any()]
-        mu_hat, rho = np.zeros((self.table.n_tasks, S)), np.zeros((self.table.n_tasks, S))
+        shape = tuple(self.theta.shape)
+        mu_hat, rho = np.zeros(shape), np.zeros((self.table.n_tasks, S))
         for k in tasks:
             s_k = states[:, task == k]  # [H, N_k]
             n_k = s_k.shape[1]
-            np.add.at(mu_hat[k], s_k.ravel(), np.repeat(discount, n_k) / n_k)
+            weight = np.repeat(discount, n_k) / n_k
+            if self.per_action:  # (s, a) counts; every action of A shares A's count
+                a_k = np.where(s_k == S - 1, 0, actions[:, task == k])
+                np.add.at(mu_hat[k], (s_k.ravel(), a_k.ravel()), weight)
+                mu_hat[k, S - 1] = mu_hat[k, S - 1].sum() / self.table.n_actions
+            else:
+                np.add.at(mu_hat[k], s_k.ravel(), weight)
             np.add.at(rho[k], s_k[0], 1.0 / n_k)
         for step in range(cfg.steps_per_iteration):
             last = step == cfg.steps_per_iteration - 1
-            grad = np.zeros((self.table.n_tasks, S))
+            grad = np.zeros(shape)
             nll, dual, gap = 0.0, 0.0, 0.0
             for k in tasks:
                 pi, v = self._soft(k)
-                mu = (discount[:, None] * state_visitation(pi, self.table.next_state[k],
-                                                           rho[k])).sum(0)
+                visits = state_visitation(pi, self.table.next_state[k], rho[k])  # [H, S]
+                if self.per_action:
+                    mu = np.einsum("t,ts,tsa->sa", discount, visits, pi)
+                    mu[S - 1] = mu[S - 1].sum() / self.table.n_actions
+                else:
+                    mu = (discount[:, None] * visits).sum(0)
                 theta_k = self.theta.detach()[k].numpy()
                 grad[k] = mu_hat[k] - mu - cfg.l2 * theta_k
                 if last:  # the metrics, at the parameters of the last step
-                    dual -= theta_k @ mu_hat[k] - rho[k] @ v[0]
+                    fit = (theta_k * mu_hat[k]).sum() if self.per_action else theta_k @ mu_hat[k]
+                    dual -= fit - rho[k] @ v[0]
                     gap += np.abs(mu_hat[k] - mu).sum() / discount.sum()
                     t_idx, i_idx = np.nonzero(acted & (task == k)[None, :])
                     nll -= np.log(pi[t_idx, states[t_idx, i_idx], actions[t_idx, i_idx]]).sum()
@@ -212,15 +235,23 @@ class MCEIRL(Algorithm):
         return torch.where(state >= 0, values, torch.zeros_like(values)).to(torch.float32)
 
     def reward(self, obs, actions, next_obs, done, context, *, absorbing=None, next_absorbing=None):
-        """r_c(s) = theta_c[s] [B] of the current state s (0 for observations outside the table)."""
-        return self._per_state(self.theta.detach().numpy(), obs, context, absorbing)
+        """r_c(s) = theta_c[s] [B] of the current state s, or r_c(s, a) = theta_c[s, a] with
+        state-action features (0 for observations outside the table)."""
+        theta = self.theta.detach().numpy()
+        if not self.per_action:
+            return self._per_state(theta, obs, context, absorbing)
+        state = torch.as_tensor(self.lookup(obs, absorbing))
+        values = torch.as_tensor(theta)[context.argmax(-1), state.clamp(min=0),
+                                        torch.as_tensor(actions).long()]
+        return torch.where(state >= 0, values, torch.zeros_like(values)).to(torch.float32)
 
     def value(self, obs: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
         """The soft V_0(s) of the context's task [B] (0 for observations outside the table)."""
         return self._per_state(self._v0, obs, context, None)
 
     def rewards(self) -> np.ndarray:
-        """float64 [K, S]: the learned r_k(s) of every state of the table."""
+        """float64 [K, S] (or [K, S, A] with state-action features): the learned reward of every
+        state of the table."""
         return self.theta.detach().numpy().copy()
 
     def state_dict(self) -> dict[str, Any]:

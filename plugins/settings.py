@@ -95,3 +95,10 @@ class MCEIRLConfig:
         "adam", "adam, or sgd = plain gradient ascent", choices=("adam", "sgd"))
     l2: float = param(1e-3, "lambda, L2 penalty on theta (keeps never-visited states' "
                       "rewards finite)", ge=0.0)
+    features: Literal["state", "state_action"] = param(
+        "state_action", "reward features: state_action (default) = one-hot phi(s, a), "
+        "r_k(s, a) (the absorbing state keeps one feature for all its actions); state = "
+        "one-hot phi(s), r_k(s), the earlier default. A "
+        "state reward of the step's own state cannot tell which goal a step enters from a cell "
+        "next to both goals, nor pay the step into the goal more than the step beside it",
+        choices=("state", "state_action"))

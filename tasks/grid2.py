@@ -13,9 +13,13 @@ learner we ran stopped at the cells whose shortest path must first move away fro
 (about 82% of starts; the imitation library's AIRL plateaued at the same place). The one-hot
 encoding removes that bias; the paper does not say which input it used.
 
-True reward: -1 for every step taken (the one that reaches the goal included), so the true
-return is minus the number of steps, -horizon when the goal is never reached, and an optimal
-episode's return is minus its shortest-path length.
+True reward of task k: +1 on the step that enters goal k, 0 on every other step, so the true
+return of an episode is 1 when it succeeds and 0 when it does not, and with the discount gamma
+the optimal policy takes a shortest path to goal k. It is the task's reward because it pays for
+exactly what the task asks (reach goal k) and nothing else, and it names the task: task j's
+reward pays for goal j instead, so on the shared dynamics of the reward measures, where either
+goal ends the episode, the other task's reward leads to the wrong goal. (An earlier version paid
+-1 per step on both tasks: one table for both, which no reward measure could tell apart.)
 """
 
 from __future__ import annotations
@@ -134,9 +138,9 @@ def tabular(encoding: Encoding = "onehot", layout: str = "plus") -> tuple[Tabula
     """The grid as a finite MDP per task (:class:`mtirl.api.TabularMDP`), and the (x, y) of each
     real state [S - 1, 2] (the free cells, row-major in x).
 
-    Under task k a step into goal k ends the episode: it leads to the absorbing state, costs -1
-    like every step, and succeeds. Steps from the other goal are ordinary moves. Starts are
-    uniform over the free cells other than the task's goal.
+    Under task k a step into goal k ends the episode: it leads to the absorbing state, earns the
+    task's reward +1 (every other step 0), and succeeds. Steps from the other goal are ordinary
+    moves. Starts are uniform over the free cells other than the task's goal.
     """
     free = free_mask(layout)
     cells = np.argwhere(free)
@@ -155,7 +159,7 @@ def tabular(encoding: Encoding = "onehot", layout: str = "plus") -> tuple[Tabula
         into_goal = moved == index[goal]
         next_state[task, :n] = np.where(into_goal, absorbing_state, moved)
         success[task, :n] = into_goal
-        reward[task, :n] = -1.0
+        reward[task, :n] = into_goal
         start[task, :n] = 1.0
         start[task, index[goal]] = 0.0
         start[task] /= start[task].sum()
@@ -223,7 +227,7 @@ class GridVectorEnv(VectorEnv):
         self.reached |= reached
         terminated = reached
         truncated = act & ~reached & (self.t >= self.horizon)
-        reward = np.where(act, -1.0, 0.0).astype(np.float32)
+        reward = reached.astype(np.float32)
         self.active &= ~(terminated | truncated)
         return to_obs(self.pos, self.encoding), reward, terminated, truncated, self._info()
 

@@ -26,7 +26,7 @@ def test_puddles_and_edges_block_moves():
     obs, r, term, trunc, info = env.step(np.array([0, 2, 0]))
     assert info["position"].tolist() == [[4, 0], [0, 3], [7, 5]]
     assert np.allclose(obs, np.array([[4, 0], [0, 3], [7, 5]]) / 10)
-    assert r.tolist() == [-1.0, -1.0, -1.0] and not term.any() and not trunc.any()
+    assert r.tolist() == [0.0, 0.0, 0.0] and not term.any() and not trunc.any()
     # (8, 6) moving -y would enter puddle (8, 5)
     env, _ = make([(8, 6)])
     env.step(np.array([3]))
@@ -37,9 +37,10 @@ def test_goal_ends_the_episode_and_the_slot_then_ignores_actions():
     env, _ = make([(1, 0), (3, 3)])
     _, r, term, trunc, info = env.step(np.array([2, 2]))
     assert term.tolist() == [True, False] and info["success"].tolist() == [True, False]
+    assert r.tolist() == [1.0, 0.0]  # the task's reward: +1 on the step into its goal
     _, r, term, trunc, info = env.step(np.array([0, 2]))
     assert env.pos[0].tolist() == [0, 0]          # finished slot did not move
-    assert r.tolist() == [0.0, -1.0] and not term[0]
+    assert r.tolist() == [0.0, 0.0] and not term[0]
     assert info["success"].tolist() == [True, False]
 
 
@@ -136,7 +137,7 @@ def test_registered_as_single_gymnasium_environments():
     assert env.observation_space.contains(obs) and obs.shape == (121,)  # the suite's default
     assert gym.make("mtirl/Grid2TopRight-v0", encoding="xy").observation_space.shape == (2,)
     _, r, term, trunc, _ = env.step(0)
-    assert r == -1.0 and isinstance(term, bool)
+    assert r in (0.0, 1.0) and isinstance(term, bool)
     check_env(env.unwrapped, skip_render_check=True)
 
 

@@ -33,7 +33,8 @@ def grid2():
 @pytest.fixture(scope="module")
 def trained(grid2):
     suite, table, demos = grid2
-    algo = MCEIRL(AlgorithmContext(suite.spec, 0, ITERATIONS, tabular=table))
+    algo = MCEIRL(AlgorithmContext(suite.spec, 0, ITERATIONS, tabular=table),
+                  MCEIRLConfig(features="state"))
     for _ in range(ITERATIONS):
         metrics = algo.update(demos)
     return algo, metrics
@@ -65,7 +66,8 @@ def test_the_step_is_the_gradient_of_the_dual(grid2):
     suite, table, demos = grid2
     lr = 1e-3
     algo = MCEIRL(AlgorithmContext(suite.spec, 0, 1, tabular=table),
-                  MCEIRLConfig(optimizer="sgd", lr=lr, steps_per_iteration=1, l2=0.0))
+                  MCEIRLConfig(optimizer="sgd", lr=lr, steps_per_iteration=1, l2=0.0,
+                               features="state"))
     algo.update(demos)
     step = algo.rewards() / lr
     for task in range(2):
@@ -82,6 +84,47 @@ def test_the_step_is_the_gradient_of_the_dual(grid2):
             fd = (dual(e) - dual(-e)) / 2e-5
             assert step[task, s] == pytest.approx(fd, rel=1e-5, abs=1e-8)
         assert step[task, -1] > 0  # the expert sits in the absorbing state more than chance
+
+
+def test_the_state_action_step_is_the_gradient_of_the_dual(grid2):
+    """The same with features phi(s, a): L(theta) = sum theta . mu^ - rho . V_0 over (s, a)
+    pairs; the absorbing state's actions share one parameter (each copy gets 1/A of its
+    gradient, so a move of all four copies together follows the whole of it)."""
+    suite, table, demos = grid2
+    lr = 1e-3
+    algo = MCEIRL(AlgorithmContext(suite.spec, 0, 1, tabular=table),
+                  MCEIRLConfig(optimizer="sgd", lr=lr, steps_per_iteration=1, l2=0.0,
+                               features="state_action"))
+    algo.update(demos)
+    step = algo.rewards() / lr  # [K, S, A]
+    absorbing = table.n_states - 1
+    sel0 = (demos.task == 0).numpy()
+    for task in range(2):
+        sel = (demos.task == task).numpy()
+        _, rho = expert_visitation(table, demos, task)
+        states = np.stack([table.index(demos.obs[t, sel].numpy(), demos.absorbing[t, sel].numpy())
+                           for t in range(HORIZON)])
+        acts = demos.actions[:HORIZON, sel].numpy()
+        w = GAMMA ** np.arange(HORIZON)
+
+        def dual(theta, states=states, acts=acts, rho=rho, task=task, w=w):
+            live = states != absorbing
+            fit = (w[:, None] * np.where(live, theta[states, acts], theta[absorbing, 0])).sum()
+            _, v = soft_value_iteration(theta, table.next_state[task], GAMMA, HORIZON)
+            return fit / states.shape[1] - rho @ v[0]
+
+        s0, a0 = states[0, 0], acts[0, 0]
+        for s, a in ((s0, a0), (s0, (a0 + 1) % 4)):
+            e = np.zeros((table.n_states, table.n_actions))
+            e[s, a] = 1e-5
+            fd = (dual(e) - dual(-e)) / 2e-5
+            assert step[task, s, a] == pytest.approx(fd, rel=1e-5, abs=1e-8)
+        e = np.zeros((table.n_states, table.n_actions))
+        e[absorbing] = 1e-5
+        fd = (dual(e) - dual(-e)) / 2e-5
+        assert step[task, absorbing].sum() == pytest.approx(fd, rel=1e-5, abs=1e-8)
+        assert np.ptp(step[task, absorbing]) == 0.0
+    assert sel0.any()
 
 
 def test_soft_policy_matches_the_expert_visitation(grid2, trained):

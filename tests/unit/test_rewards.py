@@ -47,7 +47,7 @@ def test_wrapper_pays_the_learned_reward_of_each_transition(tiny_run):
             first = False
             nxt, reward, term, trunc, info = env.step(action)
             plain_nxt, plain_reward, *_ = plain.step(action)
-            assert np.array_equal(nxt, plain_nxt) and info["true_reward"] == plain_reward == -1.0
+            assert np.array_equal(nxt, plain_nxt) and info["true_reward"] == plain_reward == float(term)
             rows.append((obs, action, nxt, term, reward))
             obs, done = nxt, term or trunc
     assert len(rows) >= 300

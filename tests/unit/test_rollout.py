@@ -29,7 +29,7 @@ def test_absorbing_mode_pads_with_the_absorbing_state():
     assert not b.absorbing[:, 1].any()
     assert b.acted[:, 0].tolist() == [True, True, False, False, False]
     assert (b.obs[2:, 0] == 0).all()
-    assert b.reward[:, 0].tolist() == [-1, -1, 0, 0, 0]
+    assert b.reward[:, 0].tolist() == [0, 1, 0, 0, 0]  # +1 on the step into the goal
     assert b.env_steps == 7
 
 

@@ -1,7 +1,8 @@
 """grid4: a 9 x 9 grid with a 3 x 3 block in the middle and four tasks, one goal per corner.
 
 Observation: a one-hot of the 81 cells. Actions 0 = +x, 1 = +y, 2 = -x, 3 = -y; blocked moves
-stay put. Horizon 20. True reward: -1 per step taken. Expert: BFS shortest paths, ties broken
+stay put. Horizon 20. True reward of task k: +1 on the step that enters goal k, 0 on every
+other step (it names the task, as the tabular contract asks). Expert: BFS shortest paths, ties broken
 with the caller's generator. ``Grid4.tabular()`` gives the grid as an exact finite MDP per task,
 for exact methods (``mce-irl``) and the exact reward measures.
 
@@ -83,8 +84,8 @@ def tabular() -> TabularMDP:
     """grid4 as a finite MDP per task: the free cells (``CELLS``, row-major in x), then the
     absorbing state.
 
-    Under task k a step into goal k ends the episode: it leads to the absorbing state, costs -1
-    like every step, and succeeds. Steps from the other goals are ordinary moves. Starts are
+    Under task k a step into goal k ends the episode: it leads to the absorbing state, earns +1
+    (every other step 0), and succeeds. Steps from the other goals are ordinary moves. Starts are
     uniform over the free cells other than the task's goal.
     """
     n = len(CELLS)
@@ -101,7 +102,7 @@ def tabular() -> TabularMDP:
         into_goal = moved == index[goal]
         next_state[task, :n] = np.where(into_goal, absorbing_state, moved)
         success[task, :n] = into_goal
-        reward[task, :n] = -1.0
+        reward[task, :n] = into_goal
         start[task, :n] = 1.0
         start[task, index[goal]] = 0.0
         start[task] /= start[task].sum()
@@ -155,7 +156,7 @@ class Grid4Env(VectorEnv):
         trunc = act & ~term & (self.t >= self.horizon)
         self.reached |= term
         self.active &= ~(term | trunc)
-        reward = np.where(act, -1.0, 0.0).astype(np.float32)
+        reward = term.astype(np.float32)
         return onehot(self.pos), reward, term, trunc, self._info()
 
     def _info(self):

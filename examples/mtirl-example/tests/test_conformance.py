@@ -33,4 +33,4 @@ print(json.dumps({"shape": list(obs.shape), "dtype": str(obs.dtype), "cell": int
     out = json.loads(done.stdout.splitlines()[-1])
     assert out["shape"] == [81] and out["dtype"] == "float32"
     assert out["cell"] == 8 * 9 + 8 and out["success"]
-    assert out["steps"] == [[-1.0, False, False]] * 15 + [[-1.0, True, False]]
+    assert out["steps"] == [[0.0, False, False]] * 15 + [[1.0, True, False]]

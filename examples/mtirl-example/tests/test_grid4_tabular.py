@@ -36,3 +36,36 @@ def test_tabular_form_agrees_with_the_dynamics():
 
 def test_mce_irl_conforms_on_grid4():
     check_algorithm("mce-irl", suite="grid4")
+
+
+def test_grid4_true_rewards_name_their_tasks_against_every_control():
+    # own true reward: EPIC 0, DARD 0, VI 1 on the shared dynamics (every corner ends the
+    # episode); a constant, a random and every other task's true reward clearly worse
+    from mtirl.testing import check_true_rewards
+
+    assert "4 tasks" in check_true_rewards(Grid4())
+
+
+def test_mce_irl_reward_beats_every_control_on_grid4():
+    from mtirl_plugins.mce_irl import MCEIRL
+
+    from mtirl.api import AlgorithmContext
+    from mtirl.demos import make_demos
+    from mtirl.reward_metrics import CONTROLS, PRIMARY, reward_report
+
+    suite = Grid4()
+    table = suite.tabular()
+    demos = make_demos(suite, 30, seed=0, terminal="absorbing")
+    algo = MCEIRL(AlgorithmContext(suite.spec, 0, 100, tabular=table))
+    for _ in range(100):
+        algo.update(demos)
+    report = reward_report(algo, suite, 0.95)
+    for task in suite.spec.tasks:
+        for m in PRIMARY:
+            got = report[f"eval/{task.name}/{m}"]
+            for control in CONTROLS:
+                if control == "true":
+                    continue
+                ctl = report[f"eval/{task.name}/{m}__ctl_{control}"]
+                better = got - ctl if m == "reward_vi_success" else ctl - got
+                assert better >= 0.1, f"{task.name} {m}: {got:.3f} against {control} {ctl:.3f}"
