@@ -24,6 +24,16 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+def _write_failed(exc: OSError, path: Path) -> typer.Exit:
+    """One line for a failure of the machine (a full disk, a read-only folder): exit code 1."""
+    where = exc.filename or path
+    err_console.print(f"[bold red]error:[/] cannot write {escape(str(where))}: "
+                      f"{escape(exc.strerror or str(exc))}; the run folder {escape(str(path))} "
+                      "keeps its last checkpoint (continue with --resume)", highlight=False,
+                      soft_wrap=True)
+    return typer.Exit(1)
+
+
 def _fail(exc: Exception) -> typer.Exit:
     # the message is text, not markup: 'mtirl[ray]' must print as written
     err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
@@ -217,6 +227,8 @@ def run(
             err_console.print(f"[bold red]numerical fault:[/] {exc}; the last good checkpoint is "
                               f"kept in {path}", soft_wrap=True)
             raise typer.Exit(1) from None
+        except OSError as exc:
+            raise _write_failed(exc, path) from None
         except Interrupted as exc:
             err_console.print(f"interrupted by {exc}: checkpoint written; continue with "
                               f"--resume (run folder {path})", soft_wrap=True)
@@ -360,6 +372,8 @@ def retrain(
     except FloatingPointError as exc:
         err_console.print(f"[bold red]numerical fault:[/] {exc}", soft_wrap=True)
         raise typer.Exit(1) from None
+    except OSError as exc:
+        raise _write_failed(exc, spec.path) from None
     except Interrupted as exc:
         err_console.print(f"interrupted by {exc} (retrain folder {spec.path})", soft_wrap=True)
         raise typer.Exit(exc.exit_code) from None
@@ -391,6 +405,9 @@ def matrix(
     transfer: Annotated[str | None, typer.Option(
         help="ray: how results reach --out; auto: written in place by workers that share its file "
         "system, else copied; copy: always through Ray's object store")] = None,
+    force: Annotated[bool, typer.Option(
+        help="replace cells whose folder holds a run of another configuration (without it they "
+        "are reported and left alone)")] = False,
 ) -> None:
     """Run every cell of algorithm (or variant) x suite x seed, skipping finished cells."""
     from rich.live import Live
@@ -422,7 +439,7 @@ def matrix(
         suite_list = [s.strip() for s in suites.split(",")] if suites else (file_suites or ["grid2"])
         seed_list = parse_seeds(seeds if seeds is not None else (file_seeds or "0"))
         common = {**common, **parse_set_options(set_ or [])}
-        cells = cells_of(variants, suite_list, seed_list, common)
+        cells = cells_of(variants, suite_list, seed_list, common, force=force)
         if iterations is not None:
             if iterations < 1:
                 raise MtirlError(f"--iterations must be >= 1, got {iterations}")
@@ -450,7 +467,7 @@ def matrix(
 
     state = {c.label: "queued" for c in cells}
     colours = {"queued": "dim", "running": "yellow", "complete": "green", "skipped": "cyan",
-               "busy": "magenta",
+               "busy": "magenta", "differs": "yellow",
                "failed": "red"}
 
     def view() -> Group:
@@ -488,9 +505,14 @@ def matrix(
     failed = [r for r in results if r["status"] == "failed"]
     for r in failed:
         err_console.print(f"[red]failed[/] {r['cell']}: {r['error']}", soft_wrap=True)
+    differs = [r for r in results if r["status"] == "differs"]
+    for r in differs:
+        err_console.print(f"[yellow]left alone[/] {r['cell']}: {r['note']}", soft_wrap=True)
     console.print(f"matrix folder: {out}  (tables and curves: mtirl report {out})", soft_wrap=True)
     if failed:
         raise typer.Exit(1)
+    if differs:
+        raise typer.Exit(2)
 
 
 @app.command()
@@ -585,6 +607,7 @@ def compare(
     folder: Annotated[Path, typer.Argument(help="a matrix folder (suite/algo/seedN runs)")],
     out: Annotated[Path | None, typer.Option(help="the recording to write "
                                              "(default FOLDER/compare.rrd)")] = None,
+    force: Annotated[bool, typer.Option(help="replace an existing --out file")] = False,
 ) -> None:
     """One recording of a whole matrix: per suite and task, every algorithm's greedy success
     (mean over seeds, band from the worst to the best seed) on one 0-1 axis."""
@@ -592,6 +615,8 @@ def compare(
 
     try:
         table = comparison_table(folder)
+        if out is not None and out.exists() and not force:
+            raise MtirlError(f"{out} exists; choose another --out or pass --force to replace it")
         path = write_comparison(folder, out)
     except MtirlError as exc:
         raise _fail(exc) from None

@@ -33,6 +33,7 @@ import fcntl
 import json
 import multiprocessing as mp
 import os
+import re
 import secrets
 import tempfile
 import tomllib
@@ -45,8 +46,12 @@ from typing import Any, Protocol
 from mtirl.errors import ConfigError, MtirlError
 from mtirl.lock import LOCK_NAME, RunLock, RunLockedError
 
-STATUSES = ("complete", "skipped", "failed", "busy")
-"""What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder."""
+STATUSES = ("complete", "skipped", "failed", "busy", "differs")
+"""What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder;
+``differs`` = the folder holds a run of another configuration, left alone (``--force``
+replaces it)."""
+
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]*")
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,8 @@ class Cell:
     seed: int
     overrides: Mapping[str, str]
     """The matrix-wide overrides followed by the variant's own (the variant's win)."""
+    force: bool = False
+    """Replace a run of another configuration in the cell's folder (``mtirl matrix --force``)."""
 
     @property
     def label(self) -> str:
@@ -119,12 +126,26 @@ def load_matrix_file(path: Path) -> tuple[list[Variant], list[str] | None, str |
     return variants, suites, None if seeds is None else str(seeds), _strings(head.get("set", {}), "matrix")
 
 
+def check_name(name: str, what: str = "variant name") -> str:
+    """A name that becomes a folder of the matrix: one path component of letters, digits and
+    ``. _ + = -``, not starting with a dot or a dash (so never ``..``, ``/abs`` or hidden)."""
+    if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name):
+        raise ConfigError(f"{what} {name!r} is not a safe folder name: use letters, digits and "
+                          ". _ + = - only, starting with a letter or digit")
+    return name
+
+
 def cells_of(variants: list[Variant], suites: list[str], seeds: list[int],
-             common: Mapping[str, str]) -> list[Cell]:
+             common: Mapping[str, str], *, force: bool = False) -> list[Cell]:
     names = [v.name for v in variants]
     if len(set(names)) != len(names):
         raise ConfigError(f"variant names repeat: {names}")
-    return [Cell(v, s, k, {**common, **v.overrides}) for s in suites for v in variants for k in seeds]
+    for v in variants:
+        check_name(v.name)
+    for s in suites:
+        check_name(s, "suite name")
+    return [Cell(v, s, k, {**common, **v.overrides}, force) for s in suites for v in variants
+            for k in seeds]
 
 
 def cell_dir(out: Path, cell: Cell) -> Path:
@@ -153,13 +174,19 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
     try:
         spec = _spec(cell)
         if is_complete(path, spec.resolved()):
+            (path / "error.txt").unlink(missing_ok=True)  # an earlier failure's, now outdated
             return {"cell": cell.label, "status": "skipped"}
         stored = stored_config(path)
         # An unfinished cell of the same config resumes from its checkpoint. A folder without a
         # config also goes by resume: should another invocation write and finish this cell
         # before execute takes the lock, execute then finds it done instead of running it again.
         fresh_or_same = stored is None or stored == spec.resolved()
+        if not fresh_or_same and not cell.force:
+            return {"cell": cell.label, "status": "differs",
+                    "note": f"{path} holds a run of another configuration; left alone "
+                            "(--force replaces it)"}
         summary = execute(spec, out, resume=fresh_or_same, force=not fresh_or_same)
+        (path / "error.txt").unlink(missing_ok=True)  # an earlier failure's, now outdated
         return {"cell": cell.label, "status": "complete", "summary": summary}
     except RunLockedError as exc:
         return _busy(cell, exc)
@@ -602,6 +629,9 @@ def write_index(out: Path, cells: list[Cell], results: list[dict[str, Any]]) -> 
         for cell, e in zip(cells, index):
             if e["status"] == "skipped":
                 e["status"] = "complete"
+            elif e["status"] == "differs":
+                # the folder's own run stands: keep what an earlier invocation recorded of it
+                e = previous.get(e["dir"], e)
             elif e["status"] == "busy":
                 e = _busy_entry(out, cell, e, previous.get(e["dir"]))
             previous[e["dir"]] = e

@@ -216,7 +216,8 @@ def resolve_retrain(run_dir: Path | str, *, suite: str | None = None,
     generator = getattr(src.algo_config, "generator", None)
     if not isinstance(generator, GeneratorConfig):
         generator = GeneratorConfig()
-    base = RetrainConfig(str(source.path), dataclasses.replace(generator, bc_init_steps=0))
+    base = RetrainConfig(source=str(source.path),
+                         generator=dataclasses.replace(generator, bc_init_steps=0))
     if "source" in algo_over:
         raise ConfigError("the source is the RUN_DIR argument, not a --set key")
     algo_cfg = apply_overrides(base, algo_over, what="retrain")

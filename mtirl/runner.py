@@ -38,6 +38,7 @@ from mtirl.config import apply_overrides, build_config, field_names, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
 from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
+from mtirl.fileio import atomic_write, atomic_write_text
 from mtirl.lock import RunLock
 from mtirl.record import repair_rrd
 from mtirl.rollout import collect
@@ -144,13 +145,30 @@ def stored_config(path: Path) -> dict[str, Any] | None:
         return None
 
 
+RUN_FILES = ("config.json", "metrics.jsonl", "timing.jsonl", "summary.json", "checkpoint.pt")
+"""The files of a run folder (besides its recording*.rrd segments)."""
+
+
+def run_files(path: Path) -> list[str]:
+    """The names of the run files `path` holds (empty for a new or empty folder)."""
+    found = [name for name in RUN_FILES if (path / name).exists()]
+    return found + sorted(p.name for p in path.glob("recording*.rrd"))
+
+
 def prepare_dir(path: Path, run_spec: RunSpec, *, force: bool) -> None:
-    """Refuse to start over a run that is there already, unless `force`."""
-    if (path / "config.json").exists() and not force:
+    """Refuse to start over a run that is there already, unless `force`: any folder holding a
+    run file, with or without its config.json."""
+    if force:
+        return
+    if (path / "config.json").exists():
         if stored_config(path) != run_spec.resolved():
             raise RunDirError(f"{path} holds a run with a different config; choose another --out "
                               "or pass --force to replace it")
         raise RunDirError(f"{path} already holds this run; pass --force to run it again")
+    found = run_files(path)
+    if found:
+        raise RunDirError(f"{path} holds run files ({', '.join(found)}) without a config.json; "
+                          "choose another --out or pass --force to replace them")
 
 
 # -- memory -----------------------------------------------------------------------------------
@@ -203,11 +221,11 @@ CHECKPOINT_FORMAT = 2
 def save_checkpoint(path: Path, algo: Algorithm, state: LoopState,
                     generators: Mapping[str, torch.Generator]) -> None:
     """Write the algorithm's state and the loop's atomically (temporary file, then rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"format": CHECKPOINT_FORMAT, "loop": state.to_dict(),
-                "generators": {k: g.get_state() for k, g in generators.items()},
-                "algorithm": algo.state_dict()}, tmp)
-    os.replace(tmp, path)
+    payload = {"format": CHECKPOINT_FORMAT, "loop": state.to_dict(),
+               "generators": {k: g.get_state() for k, g in generators.items()},
+               "algorithm": algo.state_dict()}
+    # a failed write (a full disk) leaves the previous checkpoint as it was, and no temporary
+    atomic_write(path, lambda fh: torch.save(payload, fh))
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
@@ -278,8 +296,52 @@ def _check_metrics(metrics: Any, algo: str, iteration: int) -> None:
             raise FloatingPointError(f"{key} became {value} at iteration {iteration}")
 
 
+def check_rows(path: Path, next_iteration: int) -> None:
+    """Refuse to resume onto a JSON-lines file that lost rows: every iteration before
+    `next_iteration` must be there, in order, each row whole. Only the last line may be torn
+    (a kill while it was written); it is cut by :func:`_truncate_rows`."""
+    if not path.exists():
+        if next_iteration > 0:
+            raise RunDirError(f"{path} is missing, so the rows of iterations 0-{next_iteration - 1} "
+                              "are lost; --resume would leave them out (start again with --force)")
+        return
+    lines = path.read_text(encoding="utf-8").splitlines()
+    seen = []
+    for i, line in enumerate(lines):
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                break  # a torn last line
+            raise RunDirError(f"{path} line {i + 1} is not a JSON row (a corrupt row in the "
+                              "middle); --resume would lose the rows after it (repair the file "
+                              "or start again with --force)") from None
+        it = row.get("iteration") if isinstance(row, dict) else None
+        if isinstance(it, int) and it < next_iteration:
+            seen.append(it)
+    if seen != list(range(next_iteration)):
+        missing = sorted(set(range(next_iteration)) - set(seen))
+        what = (f"lacks the rows of iterations {_ranges(missing)}" if missing
+                else "holds rows out of order or twice")
+        raise RunDirError(f"{path} {what}; --resume would leave them out (start again with "
+                          "--force)")
+
+
+def _ranges(values: list[int]) -> str:
+    """``0-3, 7``: a short form of sorted integers."""
+    parts, start = [], None
+    for i, v in enumerate(values):
+        if start is None:
+            start = v
+        if i == len(values) - 1 or values[i + 1] != v + 1:
+            parts.append(str(start) if start == v else f"{start}-{v}")
+            start = None
+    return ", ".join(parts)
+
+
 def _truncate_rows(path: Path, next_iteration: int) -> None:
-    """Keep the JSON-lines rows of iterations before `next_iteration` (drops a torn last line)."""
+    """Keep the JSON-lines rows of iterations before `next_iteration` (drops a torn last line;
+    :func:`check_rows` has refused anything worse)."""
     if not path.exists():
         return
     keep = []
@@ -290,7 +352,7 @@ def _truncate_rows(path: Path, next_iteration: int) -> None:
             break
         if row.get("iteration", -1) < next_iteration:
             keep.append(line)
-    path.write_text("".join(k + "\n" for k in keep), encoding="utf-8")
+    atomic_write_text(path, "".join(k + "\n" for k in keep))
 
 
 # -- one run ----------------------------------------------------------------------------------
@@ -312,7 +374,11 @@ def open_folder(path: Path, run_spec: RunSpec, *, force: bool, resume: bool = Fa
             raise RunDirError(f"{path} holds a run with a different config; --resume continues "
                               "only the same run")
         if (path / "checkpoint.pt").exists():
-            return load_checkpoint(path / "checkpoint.pt")
+            checkpoint = load_checkpoint(path / "checkpoint.pt")
+            check_rows(path / "metrics.jsonl", int(checkpoint["loop"]["iteration"]))
+            return checkpoint
+        # no checkpoint yet (killed before the first): the run starts again from iteration 0,
+        # which writes the same rows again
     else:
         prepare_dir(path, run_spec, force=force)
     for name in ("metrics.jsonl", "timing.jsonl", "summary.json", "checkpoint.pt"):
@@ -320,7 +386,7 @@ def open_folder(path: Path, run_spec: RunSpec, *, force: bool, resume: bool = Fa
     for seg in path.glob("recording*.rrd"):
         seg.unlink()
     path.mkdir(parents=True, exist_ok=True)
-    (path / "config.json").write_text(json.dumps(run_spec.resolved(), indent=2) + "\n")
+    atomic_write_text(path / "config.json", json.dumps(run_spec.resolved(), indent=2) + "\n")
     return None
 
 
@@ -480,9 +546,12 @@ class Training:
             raise
         finally:
             summary = self.summary(status)
-            (self.path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
             try:
-                self.sink.close()
+                try:
+                    atomic_write_text(self.path / "summary.json",
+                                      json.dumps(summary, indent=2) + "\n")
+                finally:
+                    self.sink.close()
             finally:
                 close_all(self.evaluators)
                 self.env.close()

@@ -173,6 +173,9 @@ class RerunSink(Sink):
             self.recorder.config(setup.config)
 
     def metrics(self, step, row):
+        from mtirl.fileio import check_free_space
+
+        check_free_space(self.recorder.path.parent)  # before the SDK's writer can block
         self.recorder.set_iteration(step)
         self.recorder.scalars({k: v for k, v in row.items() if k != "iteration"})
 
@@ -196,4 +199,10 @@ class RerunSink(Sink):
         self.recorder.frames(task, frames)
 
     def close(self) -> None:
+        from mtirl.fileio import check_free_space
+
+        try:
+            check_free_space(self.recorder.path.parent)
+        except OSError:
+            return  # flushing now would block for ever: the recording ends at its last flush
         self.recorder.close()

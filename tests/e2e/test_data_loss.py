@@ -1,0 +1,201 @@
+"""Nothing lost, nothing written outside the output folder: a matrix leaves a differing cell
+alone, variant names stay inside --out, a folder of run files without config.json is refused,
+compare does not overwrite a file, resume refuses lost rows, and a full disk ends a run with one
+line and its last checkpoint whole."""
+
+import errno
+import json
+import os
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from mtirl.cli import app
+from mtirl.runner import load_checkpoint
+
+runner = CliRunner()
+FAST = ["--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
+        "--set", "run.eval_all_starts=false", "--set", "run.sinks="]
+RUN = Path("grid2/sgail/seed0")
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    """Every file below `folder` (the lock file aside) and its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".lock"}
+
+
+def one_line_error(result, code: int) -> str:
+    assert result.exit_code == code, result.output
+    assert "Traceback" not in result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert any(ln.startswith("error:") for ln in lines), result.output
+    return result.output
+
+
+def test_matrix_leaves_a_cell_of_another_configuration_alone(tmp_path):
+    base = ["matrix", "--suites", "grid2", "--jobs", "1", "--out", str(tmp_path), *FAST]
+    first = runner.invoke(app, [*base, "--algos", "sgail,gail", "--seeds", "0-1",
+                                "--iterations", "3"])
+    assert first.exit_code == 0, first.output
+    before = snapshot(tmp_path / "grid2/sgail/seed0")
+    again = runner.invoke(app, [*base, "--algos", "sgail", "--seeds", "0", "--iterations", "2"])
+    assert again.exit_code == 2, again.output
+    assert "left alone" in again.output and "--force" in again.output
+    assert snapshot(tmp_path / "grid2/sgail/seed0") == before  # the 3-iteration run is whole
+    index = {e["dir"]: e for e in json.loads((tmp_path / "matrix.json").read_text())}
+    assert index["grid2/sgail/seed0"]["status"] == "complete"
+    forced = runner.invoke(app, [*base, "--algos", "sgail", "--seeds", "0", "--iterations", "2",
+                                 "--force"])
+    assert forced.exit_code == 0, forced.output
+    rows = (tmp_path / RUN / "metrics.jsonl").read_text().splitlines()
+    assert len(rows) == 2
+
+
+@pytest.mark.parametrize("name", ["../../../escaped", "/abs/path", "a/b", "..", ".hidden"])
+def test_variant_names_are_one_safe_folder_name(tmp_path, name):
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "metrics.jsonl").write_text('{"iteration": 0}\n')
+    name = name.replace("/abs/path", str(victim))
+    spec = tmp_path / "m.toml"
+    spec.write_text(f'[matrix]\nsuites = ["grid2"]\n\n[variants."{name}"]\nalgo = "sgail"\n')
+    out = tmp_path / "deep" / "er" / "out"
+    result = runner.invoke(app, ["matrix", "--file", str(spec), "--out", str(out), "--jobs", "1",
+                                 "--iterations", "1", *FAST])
+    assert "not a safe folder name" in one_line_error(result, 2)
+    assert not out.exists() and not (tmp_path / "escaped").exists()
+    assert (victim / "metrics.jsonl").read_text() == '{"iteration": 0}\n'
+
+
+def test_a_folder_of_run_files_without_config_is_refused(tmp_path):
+    folder = tmp_path / RUN
+    folder.mkdir(parents=True)
+    for name in ("metrics.jsonl", "checkpoint.pt", "recording.rrd"):
+        (folder / name).write_bytes(b"precious " + name.encode())
+    before = snapshot(folder)
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1", "--out",
+            str(tmp_path), *FAST]
+    assert "without a config.json" in one_line_error(runner.invoke(app, args), 2)
+    assert snapshot(folder) == before
+    assert runner.invoke(app, [*args, "--force"]).exit_code == 0
+
+
+def test_compare_does_not_overwrite_a_file(tmp_path):
+    run = runner.invoke(app, ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1",
+                              "--out", str(tmp_path / "m"), *FAST])
+    assert run.exit_code == 0, run.output
+    target = tmp_path / "notes.txt"
+    target.write_text("my notes")
+    result = runner.invoke(app, ["compare", str(tmp_path / "m"), "--out", str(target)])
+    assert "exists" in one_line_error(result, 2)
+    assert target.read_text() == "my notes"
+    forced = runner.invoke(app, ["compare", str(tmp_path / "m"), "--out", str(target), "--force"])
+    assert forced.exit_code == 0 and target.read_bytes()[:4] != b"my n"
+
+
+@pytest.fixture()
+def interrupted_run(tmp_path, monkeypatch):
+    """A 5-iteration run stopped right after its checkpoint at iteration 3 (rows 0-2): the
+    folder --resume finds after a kill."""
+    import mtirl.runner
+
+    real = mtirl.runner.save_checkpoint
+
+    def save_then_stop(path, algo, state, generators):
+        real(path, algo, state, generators)
+        if state.iteration == 3:
+            raise KeyboardInterrupt
+
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "5", "--out",
+            str(tmp_path), "--set", "run.checkpoint_every=3", *FAST]
+    with monkeypatch.context() as m:
+        m.setattr(mtirl.runner, "save_checkpoint", save_then_stop)
+        assert runner.invoke(app, args).exit_code == 130
+    folder = tmp_path / RUN
+    assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] == 3
+    assert len((folder / "metrics.jsonl").read_text().splitlines()) == 3
+    return args, folder
+
+
+@pytest.mark.parametrize("damage", ["deleted", "corrupt middle row", "row missing"])
+def test_resume_refuses_when_rows_are_lost(interrupted_run, damage):
+    args, folder = interrupted_run
+    metrics = folder / "metrics.jsonl"
+    rows = metrics.read_text().splitlines()
+    if damage == "deleted":
+        metrics.unlink()
+    elif damage == "corrupt middle row":
+        metrics.write_text("\n".join([rows[0], rows[1][:20], rows[2]]) + "\n")
+    else:
+        metrics.write_text("\n".join([rows[0], rows[2]]) + "\n")
+    before = snapshot(folder)
+    result = runner.invoke(app, [*args, "--resume"])
+    out = one_line_error(result, 2)
+    assert "metrics.jsonl" in out and "--force" in out
+    assert snapshot(folder) == before
+
+
+def test_resume_still_cuts_a_torn_last_row(interrupted_run):
+    args, folder = interrupted_run
+    metrics = folder / "metrics.jsonl"
+    metrics.write_text(metrics.read_text() + '{"iteration": 3, "env_st')  # killed mid-row
+    result = runner.invoke(app, [*args, "--resume"])
+    assert result.exit_code == 0, result.output
+    its = [json.loads(r)["iteration"] for r in metrics.read_text().splitlines()]
+    assert its == [0, 1, 2, 3, 4]
+
+
+def test_a_full_disk_ends_the_run_with_one_line_and_the_checkpoint_whole(tmp_path, monkeypatch):
+    """The disk fills up after the checkpoint of iteration 2: the run stops within seconds with
+    exit code 1 and one line, the checkpoint of iteration 2 loads, summary.json is whole (or
+    absent) and no temporary file is left."""
+    real = os.statvfs
+    calls = {"n": 0}
+
+    class Full:
+        f_bavail, f_frsize = 100, 4096  # 400 KiB
+
+    def statvfs(path):
+        calls["n"] += 1
+        return Full() if calls["n"] > 3 else real(path)
+
+    monkeypatch.setattr(os, "statvfs", statvfs)
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "8", "--out",
+            str(tmp_path), "--set", "run.checkpoint_every=2", "--set", "run.envs_per_task=4",
+            "--set", "run.eval_all_starts=false", "--set", "run.eval_trials=4"]
+    start = time.perf_counter()
+    result = runner.invoke(app, args)
+    assert time.perf_counter() - start < 60
+    out = one_line_error(result, 1)
+    assert "No space left" in out or "left on the disk" in out
+    folder = tmp_path / RUN
+    assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] == 2
+    if (folder / "summary.json").exists():
+        assert json.loads((folder / "summary.json").read_text())["status"] == "failed"
+    assert not list(folder.glob("*.tmp")) and not list(folder.glob(".*.tmp"))
+
+
+def test_a_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
+    real = torch.save
+    calls = {"n": 0}
+
+    def save(obj, f, *a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            f.write(b"half a checkpoint")
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(obj, f, *a, **k)
+
+    monkeypatch.setattr(torch, "save", save)
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "6", "--out",
+            str(tmp_path), "--set", "run.checkpoint_every=2", *FAST]
+    out = one_line_error(runner.invoke(app, args), 1)
+    assert "No space left on device" in out
+    folder = tmp_path / RUN
+    assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] == 2
+    assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+    assert json.loads((folder / "summary.json").read_text())["status"] == "failed"
