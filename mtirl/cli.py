@@ -34,6 +34,14 @@ def _write_failed(exc: OSError, path: Path) -> typer.Exit:
     return typer.Exit(1)
 
 
+def _os_error(exc: OSError) -> typer.Exit:
+    """One line for a file the command could not read or write: exit code 1."""
+    where = f" {exc.filename}" if exc.filename else ""
+    err_console.print(f"[bold red]error:[/] cannot write{escape(where)}: "
+                      f"{escape(exc.strerror or str(exc))}", highlight=False, soft_wrap=True)
+    return typer.Exit(1)
+
+
 def _fail(exc: Exception) -> typer.Exit:
     # the message is text, not markup: 'mtirl[ray]' must print as written
     err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
@@ -551,6 +559,8 @@ def report(folder: Annotated[Path, typer.Argument(help="a matrix folder")]) -> N
         paths = make_report(folder)
     except MtirlError as exc:
         raise _fail(exc) from None
+    except OSError as exc:
+        raise _os_error(exc) from None
     console.print((folder / "table.md").read_text())
     for p in paths:
         console.print(f"wrote {p}", soft_wrap=True)
@@ -620,6 +630,8 @@ def compare(
         path = write_comparison(folder, out)
     except MtirlError as exc:
         raise _fail(exc) from None
+    except OSError as exc:
+        raise _os_error(exc) from None
     for suite, tasks in table.items():
         algos = {a: len(s) for t in tasks.values() for a, s in t.items()}
         console.print(f"{suite}: {len(tasks)} tasks; " + ", ".join(
@@ -634,10 +646,22 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
 def main() -> None:
     warnings.formatwarning = _one_line_warning
     try:
-        app()
+        code = app(standalone_mode=False)
     except MtirlError as exc:  # anything a command did not catch itself
         err_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False)
         sys.exit(2)
+    except Exception as exc:
+        # the command line itself is wrong (a bad option value, an unknown option): one line,
+        # as for every other bad input, instead of the usage box
+        message = getattr(exc, "format_message", None)
+        if message is None or not hasattr(exc, "exit_code"):
+            raise
+        command = getattr(getattr(exc, "ctx", None), "command_path", "mtirl")
+        err_console.print(f"[bold red]error:[/] {escape(message())} (see {command} --help)",
+                          highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    if isinstance(code, int) and not isinstance(code, bool) and code:
+        sys.exit(code)  # a command's typer.Exit(code)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ import dataclasses
 import difflib
 import functools
 import json
+import math
 import types
 import typing
 from collections.abc import Iterable, Mapping
@@ -55,6 +56,8 @@ def validate(config: Any, prefix: str = "") -> None:
             raise ConfigError(f"{key}={value!r} is not one of {', '.join(map(repr, m['choices']))}")
         if isinstance(value, bool) or not isinstance(value, int | float):
             continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{key}={value!r} is not a finite number")
         checks = (("ge", lambda v, b: v >= b, ">="), ("gt", lambda v, b: v > b, ">"),
                   ("le", lambda v, b: v <= b, "<="), ("lt", lambda v, b: v < b, "<"))
         for name, ok, sym in checks:

@@ -81,6 +81,11 @@ def load_demos(path: Path, *, user_file: bool = True) -> tuple[Trajectories, dic
         meta = json.loads(str(arrays.pop("meta"))) if "meta" in arrays else {}
     except json.JSONDecodeError:
         raise MtirlError(f"demonstration file {path} is malformed: unreadable metadata{advice}") from None
+    actions = arrays.get("actions")
+    if actions is not None and actions.ndim == 2 and not np.issubdtype(actions.dtype, np.integer):
+        raise MtirlError(f"demonstration file {path} is malformed: actions [T, N] are "
+                         f"{actions.dtype}; discrete actions are int64 indices (continuous ones "
+                         f"float32 [T, N, a]){advice}")
     try:
         return Trajectories.from_numpy(arrays), meta
     except MtirlError as exc:
@@ -106,10 +111,14 @@ def validate_demos(demos: Trajectories, suite: Suite, path: Path) -> None:
         raise bad("observations hold NaN or infinity")
     if spec.discrete:
         if demos.actions.dtype != torch.int64:
-            raise bad(f"actions have dtype {demos.actions.dtype}, expected int64")
+            kind = "floats" if demos.actions.is_floating_point() else f"dtype {demos.actions.dtype}"
+            raise bad(f"actions are {kind}; {spec.name} has discrete actions, stored as int64 "
+                      f"indices 0..{spec.action_dim - 1}")
         acted = demos.actions[demos.acted]
         if (acted < 0).any() or (acted >= spec.action_dim).any():
             raise bad(f"actions outside 0..{spec.action_dim - 1}")
+    elif not torch.isfinite(demos.actions[demos.acted]).all():
+        raise bad("actions hold NaN or infinity")
 
 
 def get_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -> tuple[Trajectories, Path]:

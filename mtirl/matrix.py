@@ -76,6 +76,12 @@ class Cell:
         return f"{self.suite}/{self.variant.name}/seed{self.seed}"
 
 
+MAX_SEEDS = 10_000
+"""The most seeds one matrix takes (a range beyond it is a typo, not an experiment)."""
+MAX_SEED = 2**32 - 1
+"""The largest seed (the runner's own limit, :data:`mtirl.runner.MAX_SEED`)."""
+
+
 def parse_seeds(text: str) -> list[int]:
     """``3`` -> [3]; ``0-4`` -> [0..4]; ``0,2,5`` -> [0, 2, 5]."""
     seeds: list[int] = []
@@ -89,10 +95,24 @@ def parse_seeds(text: str) -> list[int]:
             raise ConfigError(f"seeds {text!r}: expected N, A-B or a comma list of them") from None
         if a < 0 or b < a:
             raise ConfigError(f"seeds {text!r}: the range {part!r} is empty or negative")
+        if b > MAX_SEED or len(seeds) + b - a + 1 > MAX_SEEDS:
+            raise ConfigError(f"seeds {text!r}: at most {MAX_SEEDS:,} seeds, each at most "
+                              f"{MAX_SEED:,}")
         seeds += range(a, b + 1)
     if len(set(seeds)) != len(seeds):
         raise ConfigError(f"seeds {text!r} lists a seed twice")
     return seeds
+
+
+def _known_keys(path: Path, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
+    """Refuse a key the matrix file does not read (a typo would otherwise run another matrix)."""
+    import difflib
+
+    for key in table:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), known, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else f" (known: {', '.join(known)})"
+            raise ConfigError(f"matrix file {path}: {where} has an unknown key {key!r}{hint}")
 
 
 def _strings(table: Mapping[str, Any], where: str) -> dict[str, str]:
@@ -113,15 +133,32 @@ def load_matrix_file(path: Path) -> tuple[list[Variant], list[str] | None, str |
     if unknown:
         raise ConfigError(f"matrix file {path}: unknown tables {sorted(unknown)}")
     head = data.get("matrix", {})
+    if not isinstance(head, Mapping):
+        raise ConfigError(f"matrix file {path}: 'matrix' must be a table ([matrix])")
+    _known_keys(path, "[matrix]", head, ("suites", "seeds", "set"))
+    tables = data.get("variants", {})
+    if not isinstance(tables, Mapping):
+        raise ConfigError(f"matrix file {path}: 'variants' must be tables, [variants.NAME] with "
+                          "algo = ...")
     variants = []
-    for name, body in data.get("variants", {}).items():
+    for name, body in tables.items():
+        if not isinstance(body, Mapping):
+            raise ConfigError(f"matrix file {path}: variant {name!r} must be a table "
+                              f"([variants.{name}] with algo = ...)")
         if "algo" not in body:
             nested = [k for k, v in body.items() if isinstance(v, dict)]
             hint = (f" (a dot in a TOML key nests tables: quote the name, "
                     f'[variants."{name}.{nested[0]}"])' if nested else "")
             raise ConfigError(f"matrix file {path}: variant {name!r} has no 'algo'{hint}")
+        _known_keys(path, f"variant {name!r}", body, ("algo", "set"))
         variants.append(Variant(name, str(body["algo"]), _strings(body.get("set", {}), name)))
     suites = head.get("suites")
+    if isinstance(suites, str):  # suites = "grid2" or "grid2,reacher2"
+        suites = [s.strip() for s in suites.split(",") if s.strip()]
+    elif suites is not None and (not isinstance(suites, list)
+                                 or not all(isinstance(s, str) for s in suites)):
+        raise ConfigError(f"matrix file {path}: suites must be a list of names, "
+                          f"suites = [\"grid2\"], not {suites!r}")
     seeds = head.get("seeds")
     return variants, suites, None if seeds is None else str(seeds), _strings(head.get("set", {}), "matrix")
 

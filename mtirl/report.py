@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import json
+import warnings
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -60,7 +61,12 @@ def _runs(folder: Path) -> list[dict[str, Any]]:
             continue
         if summary.get("status") != "complete":
             continue
-        summary["metrics"] = read_metrics(summary_path.parent / "metrics.jsonl")
+        try:
+            summary["metrics"] = read_metrics(summary_path.parent / "metrics.jsonl")
+        except (OSError, json.JSONDecodeError) as exc:
+            warnings.warn(f"left out {summary_path.parent}: its metrics.jsonl cannot be read "
+                          f"({type(exc).__name__}: {exc})", stacklevel=2)
+            continue
         runs.append(summary)
     return runs
 
@@ -81,6 +87,8 @@ def _interval(scores: np.ndarray, reps: int = REPS,
 
 
 def make_report(folder: Path) -> list[Path]:
+    if not Path(folder).is_dir():
+        raise MtirlError(f"{folder} does not exist or is not a folder")
     runs = _runs(folder)
     if not runs:
         raise MtirlError(f"{folder} holds no complete runs (looked for */*/seed*/summary.json)")

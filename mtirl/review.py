@@ -143,6 +143,8 @@ def write_comparison(folder: Path, out: Path | None = None) -> Path:
 
     table = comparison_table(folder)
     out = Path(out) if out is not None else Path(folder) / COMPARISON
+    if out.is_dir():
+        raise MtirlError(f"{out} is a folder; --out names the recording file to write")
     labels = sorted({a for tasks in table.values() for algos in tasks.values() for a in algos})
     colour = {a: ALGO_COLOURS[i % len(ALGO_COLOURS)] for i, a in enumerate(labels)}
     rec = rr.RecordingStream("mtirl-compare", recording_id=str(uuid.uuid4()))
@@ -193,9 +195,13 @@ def write_comparison(folder: Path, out: Path | None = None) -> Path:
                                                                         name="about"),
                                 active_tab=0), collapse_panels=True)
     tmp = out.with_name(out.name + ".tmp")
-    rec.save(str(tmp), default_blueprint=bp)
-    rec.send_recording_name(f"comparison of {Path(folder).name}")
-    rec.flush()
-    rec.disconnect()
-    tmp.replace(out)
+    try:
+        rec.save(str(tmp), default_blueprint=bp)
+        rec.send_recording_name(f"comparison of {Path(folder).name}")
+        rec.flush()
+        rec.disconnect()
+        tmp.replace(out)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return out
