@@ -27,10 +27,11 @@ err_console = Console(stderr=True)
 def _write_failed(exc: OSError, path: Path) -> typer.Exit:
     """One line for a failure of the machine (a full disk, a read-only folder): exit code 1."""
     where = exc.filename or path
+    kept = ("keeps its last checkpoint (continue with --resume)"
+            if (Path(path) / "checkpoint.pt").exists() else "holds no checkpoint")
     err_console.print(f"[bold red]error:[/] cannot write {escape(str(where))}: "
                       f"{escape(exc.strerror or str(exc))}; the run folder {escape(str(path))} "
-                      "keeps its last checkpoint (continue with --resume)", highlight=False,
-                      soft_wrap=True)
+                      f"{kept}", highlight=False, soft_wrap=True)
     return typer.Exit(1)
 
 
@@ -232,8 +233,10 @@ def run(
         except MtirlError as exc:
             raise _fail(exc) from None
         except FloatingPointError as exc:
-            err_console.print(f"[bold red]numerical fault:[/] {exc}; the last good checkpoint is "
-                              f"kept in {path}", soft_wrap=True)
+            kept = (f"the last good checkpoint is kept in {path}"
+                    if (path / "checkpoint.pt").exists() else
+                    f"no checkpoint was written before it (run folder {path})")
+            err_console.print(f"[bold red]numerical fault:[/] {exc}; {kept}", soft_wrap=True)
             raise typer.Exit(1) from None
         except OSError as exc:
             raise _write_failed(exc, path) from None
@@ -493,10 +496,20 @@ def matrix(
             table.add_row(label, f"[{colours.get(state[label], 'white')}]{state[label]}[/]")
         return Group(line, table)
 
-    with Live(view(), console=console, refresh_per_second=4) as live:
+    # a terminal gets the live view; a log (a pipe, a file) one plain line per finished cell
+    live_view = console.is_terminal
+    with (Live(view(), console=console, refresh_per_second=4) if live_view
+          else contextlib.nullcontext()) as live:
         def on_event(kind: str, cell, result) -> None:
             state[cell.label] = "running" if kind == "start" else kind
-            live.update(view())
+            if live_view:
+                live.update(view())
+            elif kind != "start":
+                done = sum(v in ("complete", "skipped", "failed", "busy", "differs")
+                           for v in state.values())
+                console.print(f"{done}/{len(cells)} {kind} {cell.label}", highlight=False,
+                              markup=False, soft_wrap=True)
+                console.file.flush()
 
         try:
             results = run_matrix(cells, out, executor=pool, on_event=on_event)
@@ -588,7 +601,9 @@ def view(
         raise _fail(exc) from None
     command = viewer_command(paths, web=web, port=port, web_port=web_port)
     if dry_run:
-        console.print(" ".join(command), soft_wrap=True, highlight=False)
+        import shlex
+
+        console.print(shlex.join(command), soft_wrap=True, highlight=False, markup=False)
         return
     if not web and not has_display():
         raise _fail(MtirlError("no display here (DISPLAY is not set): use `mtirl view "

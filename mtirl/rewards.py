@@ -29,7 +29,7 @@ import torch
 from mtirl import registry
 from mtirl.api import Algorithm, Suite
 from mtirl.config import from_dict
-from mtirl.errors import MtirlError
+from mtirl.errors import MtirlError, UnknownNameError
 from mtirl.evaluation import task_context
 from mtirl.runner import RunConfig, RunSpec, algorithm_context, load_checkpoint
 
@@ -67,6 +67,10 @@ class LoadedRun:
 
 def _run_spec(path: Path, config: dict[str, Any]) -> RunSpec:
     """The RunSpec whose ``resolved()`` is `config` (a config.json), rebuilt with the registry."""
+    if config.get("algo") == "retrain":
+        source = config.get("algorithm", {}).get("source", "its source run")
+        raise MtirlError(f"{path} is a retrain's folder, whose reward is its source's: use the "
+                         f"source run ({source})")
     try:
         algo, suite = config["algo"], config["suite"]
         algo_cls, suite_cls = registry.load_algorithm(algo), registry.load_suite(suite)
@@ -75,11 +79,13 @@ def _run_spec(path: Path, config: dict[str, Any]) -> RunSpec:
                        from_dict(algo_cls.Config, config["algorithm"]),
                        from_dict(suite_cls.Config, config["suite_config"]),
                        label="" if label == algo else label)
+    except MtirlError as exc:  # first: the registry's unknown-name errors are KeyErrors too
+        hint = (" (is the package that registers it installed?)"
+                if isinstance(exc, UnknownNameError) else "")
+        raise MtirlError(f"{path / 'config.json'}: {exc}{hint}") from None
     except KeyError as exc:
         raise MtirlError(f"{path / 'config.json'} lacks the key {exc}; it is not an mtirl run "
                          "config") from None
-    except MtirlError as exc:
-        raise MtirlError(f"{path / 'config.json'}: {exc}") from None
 
 
 def load_run(run_dir: Path | str, *, need_reward: bool = True) -> LoadedRun:

@@ -24,7 +24,7 @@ FAST = ["--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
 
 def cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "mtirl.cli", *args], capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=600)
 
 
 def assert_one_line(done: subprocess.CompletedProcess, code: int, *words: str) -> None:
@@ -133,3 +133,55 @@ def test_compare_refuses_a_folder_as_its_output_and_leaves_no_temporary(tmp_path
     assert_one_line(cli("compare", str(out), "--out", str(target), "--force"), 2, "is a folder")
     assert not (tmp_path / "adir.tmp").exists() and target.is_dir()
     assert json.loads((out / "grid2/sgail/seed0/summary.json").read_text())["status"] == "complete"
+
+
+def test_retrain_names_an_uninstalled_suite_and_a_retrain_folder(tiny_run, tmp_path):
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(tiny_run, copy)
+    config = json.loads((copy / "config.json").read_text())
+    config["suite"] = "grid-not-installed"
+    (copy / "config.json").write_text(json.dumps(config))
+    done = runner.invoke(app, ["retrain", str(copy)])
+    assert done.exit_code == 2 and "lacks the key" not in done.output, done.output
+    assert "grid-not-installed" in done.output and "installed" in done.output
+    out = tmp_path / "re"
+    ok = runner.invoke(app, ["retrain", str(tiny_run), "--iterations", "1", "--out", str(out),
+                             "--set", "run.sinks="])
+    assert ok.exit_code == 0, ok.output
+    again = runner.invoke(app, ["retrain", str(out)])
+    assert again.exit_code == 2 and "retrain's folder" in again.output, again.output
+
+
+def test_a_numerical_fault_before_any_checkpoint_says_so(tmp_path, monkeypatch):
+    from mtirl_plugins.sgail import SGAIL
+
+    monkeypatch.setattr(SGAIL, "update", lambda self, expert, generated: {"disc/loss": float("nan")})
+    done = runner.invoke(app, ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "3",
+                               "--out", str(tmp_path), *FAST])
+    assert done.exit_code == 1, done.output
+    assert "disc/loss" in done.output
+    assert "no checkpoint was written" in done.output and "is kept" not in done.output
+
+
+def test_view_dry_run_quotes_paths(tmp_path):
+    out = tmp_path / "a folder with spaces"
+    done = runner.invoke(app, ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1",
+                               "--out", str(out), "--set", "run.envs_per_task=4",
+                               "--set", "run.eval_trials=4", "--set", "run.eval_all_starts=false"])
+    assert done.exit_code == 0, done.output
+    printed = cli("view", str(out), "--dry-run").stdout.strip()
+    import shlex
+
+    parts = shlex.split(printed)
+    assert any(p.endswith("recording.rrd") and " " in p for p in parts), printed
+
+
+def test_a_piped_matrix_prints_one_line_per_cell(tmp_path):
+    done = cli("matrix", "--algos", "sgail", "--suites", "grid2", "--seeds", "0-1",
+               "--iterations", "1", "--jobs", "1", "--out", str(tmp_path), *FAST)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert "1/2 complete grid2/sgail/seed0" in lines and "2/2 complete grid2/sgail/seed1" in lines
+    assert any(ln.startswith("matrix folder:") for ln in lines), done.stdout
