@@ -511,18 +511,21 @@ def matrix(
                               markup=False, soft_wrap=True)
                 console.file.flush()
 
+        stopped = None
         try:
             results = run_matrix(cells, out, executor=pool, on_event=on_event)
         except MatrixInterrupted as stop:
-            results = stop.results
+            results, stopped = stop.results, stop
         except MtirlError as exc:  # the executor could not start: no cell has run
             raise _fail(exc) from None
-    finished = {r["cell"] for r in results}
-    write_index(out, [c for c in cells if c.label in finished], results)
-    if len(finished) < len(cells):
-        err_console.print(f"interrupted: {len(cells) - len(finished)} cells cancelled, finished cells "
-                          "kept; the same command goes on from there", soft_wrap=True)
-        raise typer.Exit(130)
+    finished = {r["cell"] for r in results if r["status"] != "interrupted"}
+    write_index(out, [c for c in cells if c.label in {r["cell"] for r in results}], results)
+    if stopped is not None or len(finished) < len(cells):
+        code = stopped.exit_code if stopped is not None else 130
+        err_console.print(f"interrupted: {len(cells) - len(finished)} cells stopped or not "
+                          "started (running cells checkpointed), finished cells kept; the same "
+                          "command goes on from there", soft_wrap=True)
+        raise typer.Exit(code)
     failed = [r for r in results if r["status"] == "failed"]
     for r in failed:
         err_console.print(f"[red]failed[/] {r['cell']}: {r['error']}", soft_wrap=True)

@@ -35,7 +35,9 @@ import multiprocessing as mp
 import os
 import re
 import secrets
+import signal
 import tempfile
+import threading
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator, Mapping
@@ -46,10 +48,11 @@ from typing import Any, Protocol
 from mtirl.errors import ConfigError, MtirlError
 from mtirl.lock import LOCK_NAME, RunLock, RunLockedError
 
-STATUSES = ("complete", "skipped", "failed", "busy", "differs")
+STATUSES = ("complete", "skipped", "failed", "busy", "differs", "interrupted")
 """What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder;
 ``differs`` = the folder holds a run of another configuration, left alone (``--force``
-replaces it)."""
+replaces it); ``interrupted`` = a signal stopped the cell at an iteration boundary, with its
+checkpoint written (the same command resumes it)."""
 
 _SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+=-]*")
 
@@ -205,9 +208,12 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
     The outcome's ``status`` is one of :data:`STATUSES`. A ``busy`` cell is being written by
     another process (another matrix invocation on this folder, or an ``mtirl run``): it is left
     alone, its folder untouched, and the outcome's ``note`` says who holds it."""
-    from mtirl.runner import execute, stored_config
+    from mtirl.runner import Interrupted, execute, stored_config
 
     path = cell_dir(out, cell)
+    if _WORKER_STOP["signum"] is not None:  # the matrix is stopping: start nothing new
+        return {"cell": cell.label, "status": "interrupted", "signum": _WORKER_STOP["signum"],
+                "note": "not started: the matrix was stopping"}
     try:
         spec = _spec(cell)
         if is_complete(path, spec.resolved()):
@@ -227,6 +233,9 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         return {"cell": cell.label, "status": "complete", "summary": summary}
     except RunLockedError as exc:
         return _busy(cell, exc)
+    except Interrupted as exc:  # checkpointed at an iteration boundary: a re-run resumes it
+        return {"cell": cell.label, "status": "interrupted", "signum": exc.signum,
+                "note": f"stopped by {exc}, checkpoint written"}
     except Exception as exc:  # a cell's failure must not stop the matrix
         return _failed(cell, path, exc)
 
@@ -290,26 +299,50 @@ class LocalPool:
         out.mkdir(parents=True, exist_ok=True)
         results: list[dict[str, Any]] = []
         emit = _emitter(on_event)
-        if self.jobs <= 1:
-            for cell in cells:
-                emit("start", cell)
-                result = run_cell(cell, out)
-                results.append(result)
-                emit(result["status"], cell, result)
-            return results
+        with _MatrixStop() as stop:
+            if self.jobs <= 1:
+                for i, cell in enumerate(cells):
+                    if stop.signum is not None:
+                        raise MatrixInterrupted(results, len(cells) - i, stop.signum)
+                    emit("start", cell)
+                    result = run_cell(cell, out)  # the cell's own run takes the signals meanwhile
+                    results.append(result)
+                    emit(result["status"], cell, result)
+                    if result["status"] == "interrupted":
+                        raise MatrixInterrupted(results, len(cells) - i - 1, result["signum"])
+                return results
+            return self._pool(cells, out, emit, stop, results)
+
+    def _pool(self, cells: list[Cell], out: Path, emit: Callback, stop: _MatrixStop,
+              results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The cells in worker processes. On SIGINT or SIGTERM the matrix starts no new cell,
+        passes the signal to the workers (each running cell checkpoints at the end of its
+        iteration and returns ``interrupted``; an idle worker just notes it), waits for them,
+        shuts the pool down and raises :class:`MatrixInterrupted`: no process is left behind."""
         ctx = mp.get_context("spawn")  # no inherited torch threads or RNG state
         # runs side by side share the cores: each gets its part for its threads
         share = str(max(1, default_jobs() // self.jobs))
         with cf.ProcessPoolExecutor(max_workers=self.jobs, mp_context=ctx,
-                                    initializer=_share_cores, initargs=(share,)) as pool:
-            pending = {}
+                                    initializer=_worker_init, initargs=(share,)) as pool:
+            pending: dict[cf.Future, Cell] = {}
             queue = list(cells)
+            forwarded = False
             while queue or pending:
+                if stop.signum is not None and not forwarded:
+                    forwarded = True
+                    queue.clear()
+                    for fut in [f for f in pending if f.cancel()]:
+                        pending.pop(fut)
+                    for proc in list(getattr(pool, "_processes", {}).values()):
+                        with contextlib.suppress(OSError):
+                            os.kill(proc.pid, stop.signum)
                 while queue and len(pending) < self.jobs:
                     cell = queue.pop(0)
                     pending[pool.submit(run_cell, cell, out)] = cell
                     emit("start", cell)
-                done, _ = cf.wait(pending, return_when=cf.FIRST_COMPLETED)
+                if not pending:
+                    break
+                done, _ = cf.wait(pending, timeout=0.5, return_when=cf.FIRST_COMPLETED)
                 for fut in done:
                     cell = pending.pop(fut)
                     try:
@@ -319,7 +352,51 @@ class LocalPool:
                                   "error": f"worker died: {exc}"}
                     results.append(result)
                     emit(result["status"], cell, result)
+        if stop.signum is not None:
+            finished = {r["cell"] for r in results}
+            raise MatrixInterrupted(results, sum(c.label not in finished for c in cells),
+                                    stop.signum)
         return results
+
+
+_WORKER_STOP: dict[str, int | None] = {"signum": None}
+"""In a worker process: the signal that asked the matrix to stop (None until one came)."""
+
+
+def _worker_init(cores: str) -> None:
+    """A pool worker's set-up: its share of the cores, and SIGINT/SIGTERM noted rather than
+    fatal while it waits between cells (a running cell's own handler takes them meanwhile)."""
+    _share_cores(cores)
+
+    def note(signum: int, frame: Any) -> None:
+        _WORKER_STOP["signum"] = signum
+
+    signal.signal(signal.SIGINT, note)
+    signal.signal(signal.SIGTERM, note)
+
+
+class _MatrixStop:
+    """SIGINT/SIGTERM in the matrix's own process set a flag; a second SIGINT raises
+    KeyboardInterrupt at once. Installed only in the main thread."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _MatrixStop:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 # -- Ray ----------------------------------------------------------------------------------------
@@ -330,12 +407,18 @@ _MARKER_PREFIX = ".ray-marker-"
 
 
 class MatrixInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a matrix: the outstanding cells were cancelled; `results` holds the
-    outcomes of the cells that had finished."""
+    """Ctrl-C or SIGTERM stopped a matrix: the outstanding cells were cancelled (the running
+    ones checkpointed); `results` holds the outcomes of the cells that had come back, and
+    `exit_code` is 128 + the signal's number (130 for Ctrl-C, 143 for SIGTERM)."""
 
-    def __init__(self, results: list[dict[str, Any]], cancelled: int) -> None:
+    def __init__(self, results: list[dict[str, Any]], cancelled: int,
+                 signum: int = signal.SIGINT) -> None:
         super().__init__(f"{cancelled} cells cancelled")
-        self.results, self.cancelled = results, cancelled
+        self.results, self.cancelled, self.signum = results, cancelled, int(signum)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
 
 
 def _folder_files(path: Path) -> dict[str, bytes]:
