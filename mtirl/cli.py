@@ -35,6 +35,15 @@ def _write_failed(exc: OSError, path: Path) -> typer.Exit:
     return typer.Exit(1)
 
 
+def _check_out_root(out: Path) -> None:
+    """--out must be a folder or a path to make one at: not a file, nor under one."""
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise MtirlError(f"--out {out}: {p} is a file, not a folder")
+            return
+
+
 def _os_error(exc: OSError) -> typer.Exit:
     """One line for a file the command could not read or write: exit code 1."""
     where = f" {exc.filename}" if exc.filename else ""
@@ -178,6 +187,7 @@ def run(
     from mtirl.runner import Interrupted, execute, resolve, run_dir
 
     try:
+        _check_out_root(out)
         run_spec = resolve(algo, suite, seed, parse_set_options(set_ or []), iterations)
         path = run_dir(out, run_spec)
         names = [t.name for t in registry.load_suite(suite)(run_spec.suite_config).spec.tasks]
@@ -361,6 +371,8 @@ def retrain(
     from mtirl.runner import Interrupted
 
     try:
+        if out is not None:
+            _check_out_root(out)
         spec = resolve_retrain(run_dir, suite=suite, overrides=parse_set_options(set_ or []),
                                iterations=iterations, seed=seed, out=out)
     except MtirlError as exc:
@@ -457,6 +469,7 @@ def matrix(
             # applied after the variants' own overrides so that it holds in every cell
             cells = [dataclasses.replace(c, overrides={**c.overrides, "run.iterations": str(iterations)})
                      for c in cells]
+        _check_out_root(out)
         for cell in cells:  # refuse bad names and values before anything runs
             resolve(cell.variant.algo, cell.suite, cell.seed, cell.overrides)
         ray_only = [f for f, v in (("--address", address), ("--cpus-per-run", cpus_per_run),
@@ -519,7 +532,10 @@ def matrix(
         except MtirlError as exc:  # the executor could not start: no cell has run
             raise _fail(exc) from None
     finished = {r["cell"] for r in results if r["status"] != "interrupted"}
-    write_index(out, [c for c in cells if c.label in {r["cell"] for r in results}], results)
+    try:
+        write_index(out, [c for c in cells if c.label in {r["cell"] for r in results}], results)
+    except OSError as exc:
+        raise _os_error(exc) from None
     if stopped is not None or len(finished) < len(cells):
         code = stopped.exit_code if stopped is not None else 130
         err_console.print(f"interrupted: {len(cells) - len(finished)} cells stopped or not "

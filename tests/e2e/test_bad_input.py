@@ -185,3 +185,25 @@ def test_a_piped_matrix_prints_one_line_per_cell(tmp_path):
     lines = done.stdout.splitlines()
     assert "1/2 complete grid2/sgail/seed0" in lines and "2/2 complete grid2/sgail/seed1" in lines
     assert any(ln.startswith("matrix folder:") for ln in lines), done.stdout
+
+
+def test_an_out_that_is_a_file_or_read_only_is_one_line(tmp_path):
+    import os
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for args in (["run", "--algo", "sgail", "--iterations", "1", "--out", str(afile)],
+                 ["run", "--algo", "sgail", "--iterations", "1", "--out", str(afile / "sub")],
+                 ["matrix", "--algos", "sgail", "--iterations", "1", "--out", str(afile)]):
+        assert_one_line(cli(*args), 2, "is a file")
+    assert afile.read_text() == "x"
+    if os.geteuid() == 0:
+        return  # root writes into a read-only folder: nothing to refuse
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        done = cli("run", "--algo", "sgail", "--iterations", "1", "--out", str(ro), *FAST)
+        assert_one_line(done, 1, "cannot write")
+    finally:
+        ro.chmod(0o755)
