@@ -74,6 +74,7 @@ or for latent-code methods the code assigned to the task).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
@@ -271,23 +272,30 @@ class Reference:
     task_names: tuple[str, ...]
     horizon: int
     gamma: float
-    shared: np.ndarray
-    """The shared dynamics [S, A] (:meth:`mtirl.api.TabularMDP.shared_next_state`)."""
+    shared: tuple[np.ndarray, ...]
+    """Each task's dynamics for the measures, [S, A]: the shared dynamics
+    (:meth:`mtirl.api.TabularMDP.shared_next_state`) for every task, or where the tasks'
+    dynamics differ beyond where episodes end, each task's own (with a warning)."""
     truth: tuple[np.ndarray, ...]
     """Each task's true reward [S, A, S]."""
     weights: tuple[dict[str, np.ndarray], ...]
     """Each task's coverage weights [S, A, S] on the shared dynamics, by coverage name."""
     variants: Mapping[str, TabularMDP]
     controls: dict[str, float]
+    variant_dynamics: dict[str, tuple[np.ndarray, ...]]
+    """Each transfer variant's dynamics for the measures, per task (as :attr:`shared`)."""
     """``eval/<task>/<primary>__ctl_<control>`` of every fixed control."""
 
 
-def _shared(table: TabularMDP) -> np.ndarray:
+def _dynamics(table: TabularMDP) -> tuple[np.ndarray, ...]:
+    """The dynamics of each task for the measures (see :attr:`Reference.shared`)."""
     shared = table.shared_next_state()
     if shared is None:
-        raise ValueError("the tasks' dynamics differ beyond where episodes end: the reward "
-                         "measures need one shared MDP (TabularMDP.shared_next_state)")
-    return shared
+        warnings.warn("the tasks' dynamics differ beyond where episodes end, so there is no "
+                      "shared MDP: the reward measures use each task's own dynamics, on which a "
+                      "reward that only ends the episode can score as the task's", stacklevel=3)
+        return tuple(np.asarray(table.next_state[k]) for k in range(table.n_tasks))
+    return (shared,) * table.n_tasks
 
 
 def reference(suite: Suite, variants: Mapping[str, Suite] | None = None,
@@ -298,13 +306,14 @@ def reference(suite: Suite, variants: Mapping[str, Suite] | None = None,
     if table is None:
         return None
     others = {name: v.tabular() for name, v in (variants or {}).items()}
-    shared = _shared(table)
+    dynamics = _dynamics(table)
     tasks = range(table.n_tasks)
     ref = Reference(table, tuple(t.name for t in suite.spec.tasks), suite.spec.horizon, gamma,
-                    shared, tuple(true_reward(table, k) for k in tasks),
-                    tuple({c: coverage_weights(table, k, c, shared) for c in COVERAGES}
+                    dynamics, tuple(true_reward(table, k) for k in tasks),
+                    tuple({c: coverage_weights(table, k, c, dynamics[k]) for c in COVERAGES}
                           for k in tasks),
-                    {name: other for name, other in others.items() if other is not None}, {})
+                    {name: other for name, other in others.items() if other is not None}, {},
+                    {name: _dynamics(other) for name, other in others.items() if other is not None})
     ref.controls.update(controls(ref))
     return ref
 
@@ -314,20 +323,21 @@ def measures_of(reward: np.ndarray, ref: Reference, task: int, *,
     """Every measure of one reward [S, A, S] read as task `task`'s, by key (without the
     ``eval/<task>/`` prefix): the primary ones, and with `conventions` the others."""
     table, truth, w, gamma = ref.table, ref.truth[task], ref.weights[task], ref.gamma
+    shared = ref.shared[task]
     out = {
         "reward_epic": epic_distance(reward, truth, gamma, w["reachable"]),
-        "reward_dard": dard_distance(reward, truth, ref.shared, gamma, w["reachable"]),
+        "reward_dard": dard_distance(reward, truth, shared, gamma, w["reachable"]),
         "reward_vi_success": value_iteration_success(reward, table, task, gamma, ref.horizon,
-                                                     next_state=ref.shared),
+                                                     next_state=shared),
     }
     if conventions:
         out["reward_pearson"] = pearson_distance(reward, truth, w["reachable"])
         out["reward_epic__feasible"] = epic_distance(reward, truth, gamma, w["feasible"])
         out["reward_epic__all"] = epic_distance(reward, truth, gamma, w["all"])
-        out["reward_dard__feasible"] = dard_distance(reward, truth, ref.shared, gamma,
+        out["reward_dard__feasible"] = dard_distance(reward, truth, shared, gamma,
                                                      w["feasible"])
         out["reward_vi_success__zero"] = value_iteration_success(
-            reward, table, task, gamma, ref.horizon, absorbing="zero", next_state=ref.shared)
+            reward, table, task, gamma, ref.horizon, absorbing="zero", next_state=shared)
         out["reward_vi_success__pertask"] = value_iteration_success(
             reward, table, task, gamma, ref.horizon)
         out["reward_vi_success__pertask_zero"] = value_iteration_success(
@@ -386,7 +396,7 @@ def measure(algo: Algorithm, ref: Reference, gamma: float | None = None,
         for variant, other in ref.variants.items():
             r_other = learned_reward(algo, other, k, assignment)
             out[f"eval/{name}/reward_vi_success_{variant}"] = value_iteration_success(
-                r_other, other, k, ref.gamma, horizon, next_state=_shared(other))
+                r_other, other, k, ref.gamma, horizon, next_state=ref.variant_dynamics[variant][k])
             out[f"eval/{name}/policy_success_{variant}"] = policy_success(
                 algo, other, k, horizon, assignment)
     return {**out, **ref.controls}

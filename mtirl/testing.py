@@ -278,14 +278,13 @@ measure (EPIC and DARD distances, shared-dynamics value-iteration success)."""
 
 def check_true_rewards(suite: Suite, table: Any = None, *, gamma: float = 0.95) -> str:
     """A suite's tabular true rewards name their tasks: on every task the task's own true reward
-    scores EPIC 0, DARD 0 and value-iteration success 1 on the shared dynamics, and every fixed
+    scores EPIC 0, DARD 0 and value-iteration success 1 on the shared dynamics (each task's own
+    where the tasks' dynamics differ beyond where episodes end), and every fixed
     control (a constant, a random reward, another task's true reward) at least
     ``TRUE_REWARD_MARGIN`` worse on each. Raises ``AssertionError`` naming the first miss."""
     from mtirl.reward_metrics import CONTROLS, PRIMARY, reference
 
     table = suite.tabular() if table is None else table
-    _require(table.shared_next_state() is not None,
-             "the tasks' dynamics differ beyond where episodes end (no shared MDP)")
     ref = reference(suite, None, table, gamma)
     for name in ref.task_names:
         got = {m: ref.controls[f"eval/{name}/{m}__ctl_true"] for m in PRIMARY}

@@ -20,6 +20,7 @@ from mtirl.reward_metrics import (
     epic_distance,
     learned_reward,
     pearson_distance,
+    reference,
     reward_report,
     true_reward,
     value_iteration_success,
@@ -253,3 +254,23 @@ def test_mce_irl_reward_beats_every_control_on_grid2():
         algo.update(demos)
     report = reward_report(algo, suite, 0.95)
     beats_every_control(report, ["bottom_left", "top_right"])
+
+
+def test_tasks_whose_dynamics_differ_fall_back_to_their_own_with_a_warning():
+    import dataclasses
+
+    base = tabular("onehot")[0]
+    nxt = base.next_state.copy()
+    nxt[1, 7, 0] = 8 if nxt[0, 7, 0] != 8 else 9  # task 1 moves elsewhere from one cell
+    table = dataclasses.replace(base, next_state=nxt)
+    assert table.shared_next_state() is None
+
+    class Odd(Grid2):
+        def tabular(self):
+            return table
+
+    with pytest.warns(UserWarning, match="each task's own dynamics"):
+        ref = reference(Odd(), None, None, 0.95)
+    assert ref.shared[0] is table.next_state[0] or np.array_equal(ref.shared[0], nxt[0])
+    assert np.array_equal(ref.shared[1], nxt[1])
+    assert ref.controls["eval/top_right/reward_vi_success__ctl_true"] == 1.0
