@@ -605,6 +605,8 @@ def view(
                                       "machines without a display, or remote ones)")] = False,
     port: Annotated[int, typer.Option(help="gRPC port of the served recordings (--web)")] = 9876,
     web_port: Annotated[int, typer.Option(help="HTTP port of the web viewer (--web)")] = 9090,
+    bind: Annotated[str, typer.Option(help="address the web viewer listens on (--web; "
+                                      "0.0.0.0 for every interface)")] = "127.0.0.1",
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print the viewer command and "
                                           "exit")] = False,
 ) -> None:
@@ -612,13 +614,15 @@ def view(
     import signal
     import subprocess
 
-    from mtirl.review import find_recordings, has_display, viewer_command, web_url
+    from mtirl.review import check_ports, find_recordings, has_display, viewer_command, web_url
 
     try:
         paths = find_recordings(folder)
+        if web and not dry_run:
+            check_ports((port, web_port), bind)
     except MtirlError as exc:
         raise _fail(exc) from None
-    command = viewer_command(paths, web=web, port=port, web_port=web_port)
+    command = viewer_command(paths, web=web, port=port, web_port=web_port, bind=bind)
     if dry_run:
         import shlex
 

@@ -64,13 +64,29 @@ def has_display() -> bool:
 
 
 def viewer_command(paths: Sequence[Path], *, web: bool, port: int = 9876,
-                   web_port: int = 9090) -> list[str]:
-    """The ``rerun`` command that opens `paths` (natively, or served for a browser)."""
+                   web_port: int = 9090, bind: str = "127.0.0.1") -> list[str]:
+    """The ``rerun`` command that opens `paths` (natively, or served for a browser on `bind`,
+    loopback unless asked otherwise)."""
     files = [str(p) for p in paths]
     if web:
-        return [*_rerun(), "--serve-web", "--port", str(port), "--web-viewer-port", str(web_port),
-                *files]
+        return [*_rerun(), "--serve-web", "--bind", bind, "--port", str(port),
+                "--web-viewer-port", str(web_port), *files]
     return [*_rerun(), *files]
+
+
+def check_ports(ports: Sequence[int], bind: str = "127.0.0.1") -> None:
+    """Refuse, with one line, a port another program is listening on (before anything is
+    started or an address printed)."""
+    import socket
+
+    for port in ports:
+        with socket.socket(socket.AF_INET6 if ":" in bind else socket.AF_INET,
+                           socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((bind, port))
+            except OSError as exc:
+                raise MtirlError(f"port {port} on {bind} is in use ({exc.strerror}); choose "
+                                 "another with --port / --web-port") from None
 
 
 def stop(process: Any) -> None:

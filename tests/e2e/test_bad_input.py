@@ -207,3 +207,24 @@ def test_an_out_that_is_a_file_or_read_only_is_one_line(tmp_path):
         assert_one_line(done, 1, "cannot write")
     finally:
         ro.chmod(0o755)
+
+
+def test_view_web_checks_its_ports_first_and_serves_on_loopback(tmp_path):
+    import socket
+
+    from mtirl.review import viewer_command
+
+    out = tmp_path / "m"
+    done = runner.invoke(app, ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1",
+                               "--out", str(out), "--set", "run.envs_per_task=4",
+                               "--set", "run.eval_trials=4", "--set", "run.eval_all_starts=false"])
+    assert done.exit_code == 0, done.output
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        viewed = cli("view", str(out), "--web", "--port", str(port), "--web-port", "0")
+    assert_one_line(viewed, 2, f"port {port}", "in use")
+    assert "http://" not in viewed.stdout  # no address printed for a server that never started
+    command = viewer_command([out / "x.rrd"], web=True)
+    assert command[command.index("--bind") + 1] == "127.0.0.1"
