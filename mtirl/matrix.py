@@ -401,6 +401,24 @@ class _MatrixStop:
 
 # -- Ray ----------------------------------------------------------------------------------------
 
+def reachable(address: str, timeout: float = 5.0) -> None:
+    """Refuse, with one line and within `timeout` seconds, a Ray ``host:port`` that accepts no
+    connection (``auto`` and ``ray://`` addresses are left to Ray)."""
+    import socket
+
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise MtirlError(f"--address {address!r}: expected host:port, auto or ray://host:port")
+    try:
+        with socket.create_connection((host.strip("[]") or "127.0.0.1", int(port)), timeout):
+            return
+    except OSError as exc:
+        raise MtirlError(f"could not reach the Ray cluster at {address}: "
+                         f"{exc.strerror or exc} (is `ray start --head` running there?)") from None
+
+
 RAY_MISSING = "--executor ray needs Ray, which is not installed: pip install 'mtirl[ray]'"
 _NOT_SHARED = "not-shared"
 _MARKER_PREFIX = ".ray-marker-"
@@ -530,6 +548,9 @@ class RayExecutor:
         quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "WARNING"}
         if self.address is None and not os.environ.get("RAY_ADDRESS"):
             quiet["include_dashboard"] = False  # only for a Ray this call starts
+        where = self.address or os.environ.get("RAY_ADDRESS")
+        if where:
+            reachable(where)  # ray.init waits a long time on an address nothing listens on
         try:
             ray.init(address=self.address, **quiet)
         except Exception as exc:
