@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import uuid
 from collections.abc import Mapping, Sequence
 from datetime import timedelta
@@ -425,6 +426,46 @@ def repair_rrd(path: Path) -> bool:
     with path.open("r+b") as fh:
         fh.truncate(off)
     return True
+
+
+def has_end(path: Path) -> bool:
+    """Whether an ``.rrd`` file ends its stream (the end-of-stream message, which the SDK writes
+    with the footer when it closes the file; a killed run's last segment lacks it)."""
+    import struct
+
+    data = path.read_bytes()
+    off = 12
+    while off + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, off)
+        if kind == 0:
+            return True
+        off += 16 + length
+    return False
+
+
+def finish_rrd(path: Path, timeout: float = 120.0) -> bool:
+    """Give a killed run's segment its end and footer, as a closed file has them: rewritten by
+    ``rerun rrd optimize`` (same data, chunks compacted) into a temporary file that then
+    replaces it. True if rewritten; False (the file left as it was, which the viewer still
+    reads) when it needed nothing or the rewrite failed."""
+    import subprocess
+
+    from mtirl.review import _rerun
+
+    if has_end(path):
+        return False
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        done = subprocess.run([*_rerun(), "rrd", "optimize", "--continue-on-error", str(path),
+                               "-o", str(tmp)], capture_output=True, timeout=timeout)
+        if done.returncode != 0 or not tmp.exists() or not has_end(tmp):
+            tmp.unlink(missing_ok=True)
+            return False
+        os.replace(tmp, path)
+        return True
+    except (OSError, subprocess.SubprocessError):
+        tmp.unlink(missing_ok=True)
+        return False
 
 
 def segments(run_dir: Path) -> list[Path]:

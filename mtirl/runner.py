@@ -17,6 +17,7 @@ import signal
 import threading
 import time
 import uuid
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +41,7 @@ from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
 from mtirl.fileio import atomic_write, atomic_write_text
 from mtirl.lock import RunLock
-from mtirl.record import repair_rrd
+from mtirl.record import finish_rrd, has_end, repair_rrd
 from mtirl.rollout import collect
 from mtirl.settings import RunConfig
 from mtirl.sinks import FanOut, JsonLinesSink, Sink, SinkSetup
@@ -446,6 +447,10 @@ class Training:
                 _truncate_rows(path / name, self.state.iteration)
             for seg in sorted(path.glob("recording*.rrd")):
                 repair_rrd(seg)
+                if not finish_rrd(seg) and not has_end(seg):
+                    warnings.warn(f"{seg} has no end (its run was killed) and could not be "
+                                  "rewritten: the viewer reads it, `rerun rrd verify` reports "
+                                  "it", stacklevel=2)
         self.env = suite.make_env(run.envs_per_task, seed)
         self.task = torch.as_tensor(np.asarray(self.env.task_ids), dtype=torch.int64)
         self.evaluators = evaluators(EvalSetup(suite, run, seed, self.eval_gen, self.clock),

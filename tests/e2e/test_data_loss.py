@@ -199,3 +199,41 @@ def test_a_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch)
     assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] == 2
     assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
     assert json.loads((folder / "summary.json").read_text())["status"] == "failed"
+
+
+def test_a_killed_segment_gets_its_end_back_on_resume(tmp_path, monkeypatch):
+    """A segment cut before its end (as SIGKILL leaves it) is rewritten whole when the run
+    resumes: `rerun rrd verify` passes on every segment afterwards."""
+    import struct
+    import subprocess
+
+    import mtirl.runner
+    from mtirl.record import has_end
+    from mtirl.review import _rerun
+
+    real = mtirl.runner.save_checkpoint
+
+    def save_then_stop(path, algo, state, generators):
+        real(path, algo, state, generators)
+        if state.iteration == 2:
+            raise KeyboardInterrupt
+
+    args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "4", "--out",
+            str(tmp_path), "--set", "run.checkpoint_every=2", "--set", "run.envs_per_task=4",
+            "--set", "run.eval_trials=4", "--set", "run.eval_all_starts=false"]
+    with monkeypatch.context() as m:
+        m.setattr(mtirl.runner, "save_checkpoint", save_then_stop)
+        assert runner.invoke(app, args).exit_code == 130
+    first = tmp_path / RUN / "recording.rrd"
+    data = first.read_bytes()
+    off = 12
+    while struct.unpack_from("<Q", data, off)[0] != 0:  # up to the end-of-stream message
+        off += 16 + struct.unpack_from("<QQ", data, off)[1]
+    first.write_bytes(data[:off])
+    assert not has_end(first)
+    assert runner.invoke(app, [*args, "--resume"]).exit_code == 0
+    for seg in sorted((tmp_path / RUN).glob("recording*.rrd")):
+        assert has_end(seg), seg
+        done = subprocess.run([*_rerun(), "rrd", "verify", str(seg)], capture_output=True,
+                              text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
