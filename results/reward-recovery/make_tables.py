@@ -147,7 +147,7 @@ def bars(stats: dict, title: str, path: Path) -> None:
     fig, axes = plt.subplots(1, len(PRIMARY), figsize=(4.6 * len(PRIMARY), 3.9))
     variants = [v for v in VARIANTS if any(k[0] == v for k in stats)]
     colours = plt.get_cmap("tab10")(np.arange(len(variants)) % 10)
-    for ax, (key, label, _) in zip(axes, PRIMARY):
+    for ax, (key, label, higher) in zip(axes, PRIMARY):
         for i, v in enumerate(variants):
             if (v, key) not in stats:
                 continue
@@ -163,8 +163,9 @@ def bars(stats: dict, title: str, path: Path) -> None:
                            label=f"control: {dict(CONTROLS)[control]}")
         ax.set_xticks(range(len(variants)), variants, rotation=60, ha="right", fontsize=8)
         ax.set_title(label, fontsize=9)
-        ax.set_ylim(0, 1.05)
-    axes[0].legend(fontsize=7, loc="lower left")
+        # every distance lies between about 0.5 and the controls' 0.71: zoom in on them
+        ax.set_ylim((0, 1.05) if higher else (0.4, 0.8))
+    axes[-1].legend(fontsize=7, loc="upper right")
     fig.suptitle(title + " (bars: mean over 5 seeds x 2 tasks, whiskers: 95% stratified-bootstrap "
                  "CI; black dotted: the same reward read under the other task's context)",
                  fontsize=9)
@@ -186,7 +187,7 @@ def curves(runs: dict[str, list[dict]], title: str, path: Path) -> None:
     first = runs[variants[0]][:1]
     for row, v in enumerate(variants):
         series = [read_metrics(Path(r["folder"]) / "metrics.jsonl") for r in runs[v]]
-        for col, (key, label, _) in enumerate(PRIMARY):
+        for col, (key, label, higher) in enumerate(PRIMARY):
             ax = axes[row, col]
             for suffix, colour, what in (("", "C0", "learned"),
                                          ("__wrong_context", "C3", "wrong context"),
@@ -208,7 +209,8 @@ def curves(runs: dict[str, list[dict]], title: str, path: Path) -> None:
                 if s is not None:
                     ax.axhline(s.mean(), color="grey", ls=ls, lw=0.9,
                                label=f"control: {dict(CONTROLS)[control]}")
-            ax.set_ylim(-0.02, 1.02)
+            # the distances of every learned reward lie between about 0.5 and the controls' 0.71
+            ax.set_ylim((-0.02, 1.02) if higher else (0.45, 0.75))
             ax.grid(alpha=0.3)
             if row == 0:
                 ax.set_title(label, fontsize=9)

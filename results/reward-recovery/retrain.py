@@ -9,7 +9,8 @@ for this generator and budget). True greedy success per task of each.
 
 Writes ``retrain.md`` and ``retrain.json`` beside this file. Runs that are finished are not run
 again. The controls are retrained from the first variant's source run (they use only its tasks
-and generator settings, not its reward).
+and generator settings, not its reward), their fresh generator seeded by the run's seed; a
+learned reward's retrain takes seed 0, its source run differing from seed to seed.
 """
 
 from __future__ import annotations
@@ -52,11 +53,14 @@ def one(out: Path, suite: str, variant: str, seed: int) -> list[dict]:
     first = variant == next(iter(variants))
     rows = []
     for reward in REWARDS if first else ("learned",):
+        # a learned reward differs from seed to seed through its source run; a control's does
+        # not, so its fresh generator takes the seed instead (else every "seed" is one run)
         tag = suite if reward == "learned" else f"{suite}-reward={reward}"
-        dst = src / "retrain" / tag / "seed0"
+        retrain_seed = 0 if reward == "learned" else seed
+        dst = src / "retrain" / tag / f"seed{retrain_seed}"
         if not complete(dst):
             mtirl("retrain", str(src), "--iterations", str(iterations), "--force",
-                  "--set", f"reward={reward}")
+                  "--seed", str(retrain_seed), "--set", f"reward={reward}")
         a = json.loads((src / "summary.json").read_text())
         b = json.loads((dst / "summary.json").read_text())
         rows.append({"suite": suite, "variant": variant if reward == "learned" else reward,
