@@ -235,3 +235,19 @@ def test_two_node_cluster_copies_results_through_the_object_store_and_resumes(
             assert names == [".lock", "checkpoint.pt", "config.json", "metrics.jsonl",
                              *segment, "recording.rrd", "summary.json", "timing.jsonl"], names
     assert json.loads((cell_dir(out, resumed) / "summary.json").read_text())["recording_segments"] == 2
+
+
+def test_an_address_nothing_listens_on_fails_in_one_line_within_seconds(tmp_path):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'mtirl[ray]')")
+    with socket.socket() as probe:  # free a moment ago: nothing listens there
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    start = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "mtirl.cli", "matrix", "--algos", "sgail",
+                           "--iterations", "1", "--executor", "ray", "--address",
+                           f"127.0.0.1:{port}", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)
+    assert time.monotonic() - start < 60
+    assert done.returncode == 2, done.stderr
+    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "could not reach the Ray cluster" in lines[0], done.stderr
