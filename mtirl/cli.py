@@ -494,13 +494,16 @@ def matrix(
                "busy": "magenta", "differs": "yellow",
                "failed": "red"}
 
-    def view() -> Group:
+    def counts_line() -> str:
         counts = {k: sum(v == k for v in state.values()) for k in colours}
-        line = (f"[bold]{counts['complete'] + counts['skipped']}/{len(cells)} done[/] "
+        return (f"[bold]{counts['complete'] + counts['skipped']}/{len(cells)} done[/] "
                 f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
                 f"[red]{counts['failed']} failed[/] · "
                 + (f"[magenta]{counts['busy']} running elsewhere[/] · " if counts["busy"] else "")
                 + pool.description)
+
+    def view() -> Group:
+        line = counts_line()
         shown = [k for k, v in state.items() if v in ("running", "failed", "busy")][-12:]
         if not shown:
             return Group(line)
@@ -531,6 +534,8 @@ def matrix(
             results, stopped = stop.results, stop
         except MtirlError as exc:  # the executor could not start: no cell has run
             raise _fail(exc) from None
+    if not live_view:  # the live view's last line, once, for the log
+        console.print(counts_line(), highlight=False, soft_wrap=True)
     finished = {r["cell"] for r in results if r["status"] != "interrupted"}
     try:
         write_index(out, [c for c in cells if c.label in {r["cell"] for r in results}], results)

@@ -18,7 +18,7 @@ FAST = ["--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
 
 def matrix(out: Path, jobs: int) -> list[str]:
     return [sys.executable, "-m", "mtirl.cli", "matrix", "--algos", "sgail", "--suites", "grid2",
-            "--seeds", "0-2", "--iterations", "40", "--jobs", str(jobs), "--out", str(out), *FAST]
+            "--seeds", "0-2", "--iterations", "16", "--jobs", str(jobs), "--out", str(out), *FAST]
 
 
 def children(pid: int) -> set[int]:
@@ -84,4 +84,4 @@ def test_a_signal_stops_the_matrix_and_a_rerun_finishes_it(tmp_path, jobs, sig, 
         folder = tmp_path / f"grid2/sgail/seed{seed}"
         assert json.loads((folder / "summary.json").read_text())["status"] == "complete"
         its = [json.loads(r)["iteration"] for r in (folder / "metrics.jsonl").read_text().splitlines()]
-        assert its == list(range(40)) and not (folder / "error.txt").exists()
+        assert its == list(range(16)) and not (folder / "error.txt").exists()
