@@ -103,7 +103,10 @@ def make_report(folder: Path) -> list[Path]:
                     *REWARD_MEASURES)
         for key, what in measures:
             if all(key in r["final"][t] for r in rs for t in tasks):
-                rows.extend(_per_task_rows(label, suite, tasks, rs, key, what))
+                if "__" in key:  # another convention of a primary measure: the all-tasks row
+                    rows.append(_row(label, suite, tasks, rs, key, what))
+                else:
+                    rows.extend(_per_task_rows(label, suite, tasks, rs, key, what))
         for key, what in [(f"{m}__{c}", f"{dict(REWARD_MEASURES)[m]}, {words}")
                           for c, words in METHOD_CONTROLS for m in PRIMARY]:
             if all(key in r["final"][t] for r in rs for t in tasks):
@@ -148,7 +151,10 @@ def _per_task_rows(label: str, suite: str, tasks: list[str], rs: list[dict[str, 
     rows = []
     for i, task in enumerate(tasks + ["all tasks"]):
         s = scores if task == "all tasks" else scores[:, i:i + 1]
-        mean, lo, hi, iqm, _ = _interval(s)
+        if s.size == 1:  # one number (a fixed control): nothing to resample
+            mean = lo = hi = iqm = float(s[0, 0])
+        else:
+            mean, lo, hi, iqm, _ = _interval(s)
         rows.append({"variant": label, "suite": suite, "task": task, "measure": what,
                      "seeds": len(rs), "mean": mean, "ci_low": lo, "ci_high": hi, "iqm": iqm,
                      "per_seed": " ".join(f"{v:.3f}" for v in s.mean(1))})
@@ -157,8 +163,13 @@ def _per_task_rows(label: str, suite: str, tasks: list[str], rs: list[dict[str, 
 
 def _row(label: str, suite: str, tasks: list[str], rs: list[dict[str, Any]], key: str,
          what: str) -> dict[str, Any]:
-    """The all-tasks row of measure `key` (the method's controls: one row each)."""
-    return _per_task_rows(label, suite, tasks, rs, key, what)[-1]
+    """The all-tasks row of measure `key` (the method's controls and the other conventions:
+    one row each)."""
+    scores = np.array([[r["final"][t][key] for t in tasks] for r in rs])
+    mean, lo, hi, iqm, _ = _interval(scores)
+    return {"variant": label, "suite": suite, "task": "all tasks", "measure": what,
+            "seeds": len(rs), "mean": mean, "ci_low": lo, "ci_high": hi, "iqm": iqm,
+            "per_seed": " ".join(f"{v:.3f}" for v in scores.mean(1))}
 
 
 def _control_rows(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[dict[str, Any]]:

@@ -109,17 +109,17 @@ def test_float_actions_in_a_discrete_demonstration_file_say_what_is_wrong(tmp_pa
 
 def test_report_leaves_out_unreadable_metrics_and_names_a_missing_folder(tmp_path):
     out = tmp_path / "m"
-    for seed in ("0", "1"):
-        done = runner.invoke(app, ["run", "--algo", "sgail", "--suite", "grid2", "--iterations",
+    for seed in ("0", "1"):  # bc: no reward measures, so the report is quick
+        done = runner.invoke(app, ["run", "--algo", "bc", "--suite", "grid2", "--iterations",
                                    "1", "--seed", seed, "--out", str(out), *FAST])
         assert done.exit_code == 0, done.output
-    metrics = out / "grid2/sgail/seed1/metrics.jsonl"
+    metrics = out / "grid2/bc/seed1/metrics.jsonl"
     metrics.write_text('{"iteration": 0, "torn\n')
     done = cli("report", str(out))
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and "left out" in done.stderr
     table = (out / "table.md").read_text()
-    assert "| sgail | grid2 | all tasks | greedy, 4 random starts | 1 |" in table
+    assert "| bc | grid2 | all tasks | greedy, 4 random starts | 1 |" in table
     assert_one_line(cli("report", str(tmp_path / "nowhere")), 2, "does not exist")
 
 
