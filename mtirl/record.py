@@ -163,7 +163,8 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
         if _is_reward_measure(q):
             measures.setdefault(_measure_view(q), []).extend(paths)
     if measures:
-        tabs.append(rrb.Grid(*[_series(paths, q.replace("_", " "), unit_range="success" in q)
+        tabs.append(rrb.Grid(*[_series(paths, q.replace("__", ", ").replace("_", " "),
+                                       unit_range="success" in q)
                                for q, paths in measures.items()], name="reward recovery"))
     if has_values:
         tabs.append(rrb.Horizontal(*[
