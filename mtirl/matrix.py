@@ -37,7 +37,6 @@ import re
 import secrets
 import signal
 import tempfile
-import threading
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator, Mapping
@@ -47,6 +46,7 @@ from typing import Any, Protocol
 
 from mtirl.errors import ConfigError, MtirlError
 from mtirl.lock import LOCK_NAME, RunLock, RunLockedError
+from mtirl.signals import StopFlag
 
 STATUSES = ("complete", "skipped", "failed", "busy", "differs", "interrupted")
 """What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder;
@@ -299,7 +299,7 @@ class LocalPool:
         out.mkdir(parents=True, exist_ok=True)
         results: list[dict[str, Any]] = []
         emit = _emitter(on_event)
-        with _MatrixStop() as stop:
+        with StopFlag() as stop:
             if self.jobs <= 1:
                 for i, cell in enumerate(cells):
                     if stop.signum is not None:
@@ -313,7 +313,7 @@ class LocalPool:
                 return results
             return self._pool(cells, out, emit, stop, results)
 
-    def _pool(self, cells: list[Cell], out: Path, emit: Callback, stop: _MatrixStop,
+    def _pool(self, cells: list[Cell], out: Path, emit: Callback, stop: StopFlag,
               results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """The cells in worker processes. On SIGINT or SIGTERM the matrix starts no new cell,
         passes the signal to the workers (each running cell checkpoints at the end of its
@@ -373,30 +373,6 @@ def _worker_init(cores: str) -> None:
 
     signal.signal(signal.SIGINT, note)
     signal.signal(signal.SIGTERM, note)
-
-
-class _MatrixStop:
-    """SIGINT/SIGTERM in the matrix's own process set a flag; a second SIGINT raises
-    KeyboardInterrupt at once. Installed only in the main thread."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> _MatrixStop:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def __exit__(self, *exc: Any) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
 
 
 # -- Ray ----------------------------------------------------------------------------------------

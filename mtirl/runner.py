@@ -14,7 +14,6 @@ import json
 import math
 import os
 import signal
-import threading
 import time
 import uuid
 import warnings
@@ -44,6 +43,7 @@ from mtirl.lock import RunLock
 from mtirl.record import finish_rrd, has_end, repair_rrd
 from mtirl.rollout import collect
 from mtirl.settings import RunConfig
+from mtirl.signals import StopFlag
 from mtirl.sinks import FanOut, JsonLinesSink, Sink, SinkSetup
 from mtirl.state import LoopState
 
@@ -257,30 +257,6 @@ class Interrupted(Exception):
         return 128 + self.signum
 
 
-class _StopFlag:
-    """SIGINT/SIGTERM set a flag the loop checks after each iteration; a second SIGINT raises
-    KeyboardInterrupt at once. Handlers are installed only in the main thread."""
-
-    def __init__(self) -> None:
-        self.signum: int | None = None
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> _StopFlag:
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        self.signum = signum
-
-    def __exit__(self, *exc: Any) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-
-
 ProgressFn = Callable[[int, dict[str, Any]], None]
 
 
@@ -492,7 +468,7 @@ class Training:
     def learn(self, progress: ProgressFn | None = None) -> None:
         """The loop: collect, update, evaluators, write - until the last iteration or a signal."""
         run, state, algo = self.run_cfg, self.state, self.algo
-        with _StopFlag() as stop:
+        with StopFlag() as stop:
             for it in range(state.iteration, run.iterations):
                 state.iteration = it
                 t0 = time.perf_counter()
