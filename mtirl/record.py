@@ -405,24 +405,30 @@ def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title:
     return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
 
-def repair_rrd(path: Path) -> bool:
-    """Cut a torn last message off an ``.rrd`` file (a run killed while writing); True if cut.
+def _scan_rrd(data: bytes) -> tuple[int, bool]:
+    """Walk an ``.rrd`` file's messages: (the offset where its whole messages end, whether the
+    end-of-stream message was reached).
 
     The file is a 12-byte header, then messages ``[kind u64, length u64, payload]``; kind 0 ends
-    the stream (a footer may follow). A message running past the end of the file is torn.
-    """
+    the stream (a footer may follow). A message running past the end of the file is torn."""
     import struct
 
-    data = path.read_bytes()
     off = 12
     while off + 16 <= len(data):
         kind, length = struct.unpack_from("<QQ", data, off)
         if kind == 0:
-            return False
+            return off, True
         if off + 16 + length > len(data):
             break
         off += 16 + length
-    if off == len(data):
+    return off, False
+
+
+def repair_rrd(path: Path) -> bool:
+    """Cut a torn last message off an ``.rrd`` file (a run killed while writing); True if cut."""
+    data = path.read_bytes()
+    off, ended = _scan_rrd(data)
+    if ended or off == len(data):
         return False
     with path.open("r+b") as fh:
         fh.truncate(off)
@@ -432,16 +438,7 @@ def repair_rrd(path: Path) -> bool:
 def has_end(path: Path) -> bool:
     """Whether an ``.rrd`` file ends its stream (the end-of-stream message, which the SDK writes
     with the footer when it closes the file; a killed run's last segment lacks it)."""
-    import struct
-
-    data = path.read_bytes()
-    off = 12
-    while off + 16 <= len(data):
-        kind, length = struct.unpack_from("<QQ", data, off)
-        if kind == 0:
-            return True
-        off += 16 + length
-    return False
+    return _scan_rrd(path.read_bytes())[1]
 
 
 def finish_rrd(path: Path, timeout: float = 120.0) -> bool:

@@ -421,3 +421,22 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
     checks.run("state_dict survives torch.save/torch.load(weights_only=True) and continues "
                "identically", round_trip)
     return checks.finish(raise_on_failure)
+
+
+def check_beats_controls(report: dict[str, float], tasks: list[str], margin: float = 0.1) -> None:
+    """A learned reward's primary measures (a :func:`mtirl.reward_metrics.measure` report) are
+    each at least `margin` better than every fixed control's on every task in `tasks`. Raises
+    ``AssertionError`` naming the first miss."""
+    from mtirl.reward_metrics import CONTROLS, PRIMARY
+
+    for name in tasks:
+        for m in PRIMARY:
+            got = report[f"eval/{name}/{m}"]
+            for control in CONTROLS:
+                if control == "true":
+                    continue
+                ctl = report[f"eval/{name}/{m}__ctl_{control}"]
+                better = got - ctl if m == "reward_vi_success" else ctl - got
+                _require(better >= margin, f"{name} {m}: {got:.3f} against the {control} "
+                         f"control's {ctl:.3f}")
+

@@ -26,7 +26,7 @@ from mtirl.reward_metrics import (
     value_iteration_success,
 )
 from mtirl.tabular_solvers import greedy, value_iteration
-from mtirl.testing import check_true_rewards
+from mtirl.testing import check_beats_controls, check_true_rewards
 
 
 def state_reward(values, n=3):
@@ -232,19 +232,6 @@ def test_grid2_true_rewards_name_their_tasks_against_every_control():
     assert "controls" in check_true_rewards(Grid2())
 
 
-def beats_every_control(report, names, margin=0.1):
-    """Every primary measure of `report` at least `margin` better than every fixed control's."""
-    for name in names:
-        for m in PRIMARY:
-            got = report[f"eval/{name}/{m}"]
-            for control in CONTROLS:
-                if control == "true":
-                    continue
-                ctl = report[f"eval/{name}/{m}__ctl_{control}"]
-                better = got - ctl if m == "reward_vi_success" else ctl - got
-                assert better >= margin, f"{name} {m}: {got:.3f} against {control} {ctl:.3f}"
-
-
 def test_mce_irl_reward_beats_every_control_on_grid2():
     suite = Grid2()
     table = suite.tabular()
@@ -253,7 +240,7 @@ def test_mce_irl_reward_beats_every_control_on_grid2():
     for _ in range(100):
         algo.update(demos)
     report = reward_report(algo, suite, 0.95)
-    beats_every_control(report, ["bottom_left", "top_right"])
+    check_beats_controls(report, ["bottom_left", "top_right"])
 
 
 def test_tasks_whose_dynamics_differ_fall_back_to_their_own_with_a_warning():
@@ -274,3 +261,13 @@ def test_tasks_whose_dynamics_differ_fall_back_to_their_own_with_a_warning():
     assert ref.shared[0] is table.next_state[0] or np.array_equal(ref.shared[0], nxt[0])
     assert np.array_equal(ref.shared[1], nxt[1])
     assert ref.controls["eval/top_right/reward_vi_success__ctl_true"] == 1.0
+
+
+def test_check_beats_controls_fails_a_reward_at_a_controls_level():
+    ref = reference(Grid2(), None, None, 0.95)
+    report = dict(ref.controls)
+    for name in ("bottom_left", "top_right"):
+        for m in PRIMARY:
+            report[f"eval/{name}/{m}"] = report[f"eval/{name}/{m}__ctl_constant"]
+    with pytest.raises(AssertionError, match="control"):
+        check_beats_controls(report, ["bottom_left", "top_right"])

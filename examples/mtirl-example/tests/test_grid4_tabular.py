@@ -51,7 +51,8 @@ def test_mce_irl_reward_beats_every_control_on_grid4():
 
     from mtirl.api import AlgorithmContext
     from mtirl.demos import make_demos
-    from mtirl.reward_metrics import CONTROLS, PRIMARY, reward_report
+    from mtirl.reward_metrics import reward_report
+    from mtirl.testing import check_beats_controls
 
     suite = Grid4()
     table = suite.tabular()
@@ -59,13 +60,4 @@ def test_mce_irl_reward_beats_every_control_on_grid4():
     algo = MCEIRL(AlgorithmContext(suite.spec, 0, 100, tabular=table))
     for _ in range(100):
         algo.update(demos)
-    report = reward_report(algo, suite, 0.95)
-    for task in suite.spec.tasks:
-        for m in PRIMARY:
-            got = report[f"eval/{task.name}/{m}"]
-            for control in CONTROLS:
-                if control == "true":
-                    continue
-                ctl = report[f"eval/{task.name}/{m}__ctl_{control}"]
-                better = got - ctl if m == "reward_vi_success" else ctl - got
-                assert better >= 0.1, f"{task.name} {m}: {got:.3f} against {control} {ctl:.3f}"
+    check_beats_controls(reward_report(algo, suite, 0.95), [t.name for t in suite.spec.tasks])
