@@ -25,14 +25,11 @@ err_console = Console(stderr=True)
 
 
 def _write_failed(exc: OSError, path: Path) -> typer.Exit:
-    """One line for a failure of the machine (a full disk, a read-only folder): exit code 1."""
-    where = exc.filename or path
+    """One line for a run that could not write its folder (a full disk, a read-only folder):
+    what it keeps; exit code 1."""
     kept = ("keeps its last checkpoint (continue with --resume)"
             if (Path(path) / "checkpoint.pt").exists() else "holds no checkpoint")
-    err_console.print(f"[bold red]error:[/] cannot write {escape(str(where))}: "
-                      f"{escape(exc.strerror or str(exc))}; the run folder {escape(str(path))} "
-                      f"{kept}", highlight=False, soft_wrap=True)
-    return typer.Exit(1)
+    return _os_error(exc, f"; the run folder {path} {kept}", where=path)
 
 
 def _check_out_root(out: Path) -> None:
@@ -44,11 +41,13 @@ def _check_out_root(out: Path) -> None:
             return
 
 
-def _os_error(exc: OSError) -> typer.Exit:
-    """One line for a file the command could not read or write: exit code 1."""
-    where = f" {exc.filename}" if exc.filename else ""
-    err_console.print(f"[bold red]error:[/] cannot write{escape(where)}: "
-                      f"{escape(exc.strerror or str(exc))}", highlight=False, soft_wrap=True)
+def _os_error(exc: OSError, then: str = "", where: Path | None = None) -> typer.Exit:
+    """One line for a file the command could not read or write (`then` says what is left):
+    exit code 1."""
+    name = exc.filename or where
+    err_console.print(f"[bold red]error:[/] cannot write{escape(f' {name}' if name else '')}: "
+                      f"{escape(exc.strerror or str(exc))}{escape(then)}", highlight=False,
+                      soft_wrap=True)
     return typer.Exit(1)
 
 

@@ -97,23 +97,28 @@ def test_compare_does_not_overwrite_a_file(tmp_path):
     assert forced.exit_code == 0 and target.read_bytes()[:4] != b"my n"
 
 
-@pytest.fixture()
-def interrupted_run(tmp_path, monkeypatch):
-    """A 5-iteration run stopped right after its checkpoint at iteration 3 (rows 0-2): the
-    folder --resume finds after a kill."""
+def stop_after_checkpoint(monkeypatch, iteration: int) -> None:
+    """Make the next run stop (Ctrl-C) right after writing its checkpoint at `iteration`."""
     import mtirl.runner
 
     real = mtirl.runner.save_checkpoint
 
     def save_then_stop(path, algo, state, generators):
         real(path, algo, state, generators)
-        if state.iteration == 3:
+        if state.iteration == iteration:
             raise KeyboardInterrupt
 
+    monkeypatch.setattr(mtirl.runner, "save_checkpoint", save_then_stop)
+
+
+@pytest.fixture()
+def interrupted_run(tmp_path, monkeypatch):
+    """A 5-iteration run stopped right after its checkpoint at iteration 3 (rows 0-2): the
+    folder --resume finds after a kill."""
     args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "5", "--out",
             str(tmp_path), "--set", "run.checkpoint_every=3", *FAST]
     with monkeypatch.context() as m:
-        m.setattr(mtirl.runner, "save_checkpoint", save_then_stop)
+        stop_after_checkpoint(m, 3)
         assert runner.invoke(app, args).exit_code == 130
     folder = tmp_path / RUN
     assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] == 3
@@ -207,22 +212,14 @@ def test_a_killed_segment_gets_its_end_back_on_resume(tmp_path, monkeypatch):
     import struct
     import subprocess
 
-    import mtirl.runner
     from mtirl.record import has_end
     from mtirl.review import _rerun
-
-    real = mtirl.runner.save_checkpoint
-
-    def save_then_stop(path, algo, state, generators):
-        real(path, algo, state, generators)
-        if state.iteration == 2:
-            raise KeyboardInterrupt
 
     args = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "4", "--out",
             str(tmp_path), "--set", "run.checkpoint_every=2", "--set", "run.envs_per_task=4",
             "--set", "run.eval_trials=4", "--set", "run.eval_all_starts=false"]
     with monkeypatch.context() as m:
-        m.setattr(mtirl.runner, "save_checkpoint", save_then_stop)
+        stop_after_checkpoint(m, 2)
         assert runner.invoke(app, args).exit_code == 130
     first = tmp_path / RUN / "recording.rrd"
     data = first.read_bytes()
