@@ -108,9 +108,9 @@ def probes(base: Path) -> list[Probe]:
 
     def float_demos(tmp: Path) -> None:
         import numpy as np
+        from mtirl_tasks.grid2 import Grid2
 
         from mtirl.demos import get_demos
-        from mtirl_tasks.grid2 import Grid2
 
         demos, _ = get_demos(Grid2(), 2, 0, "absorbing")
         arrays = {k: v.numpy() for k, v in vars(demos).items()}
@@ -129,6 +129,11 @@ def probes(base: Path) -> list[Probe]:
         done = mtirl("matrix", "--algos", "sgail", "--suites", "grid2", "--seeds", "0",
                      "--iterations", "2", "--jobs", "1", "--out", str(tmp), *FAST)
         assert done.returncode == 0, done.stderr
+
+    def matrix_file(what: str, text: str) -> Probe:
+        """`mtirl matrix --file` of a malformed matrix file."""
+        return Probe(f"matrix file: {what}", lambda t: ["matrix", "--file", str(t / "m.toml"),
+                                                        "--out", str(t / "o")], setup=toml(text))
 
     folder = lambda tmp: [tmp / RUN]  # noqa: E731
     return [
@@ -175,18 +180,10 @@ def probes(base: Path) -> list[Probe]:
             "--jobs", "1"], setup=victim, guard=lambda t: [t / "victim"]),
         Probe("matrix --seeds 0-99999999999", lambda t: ["matrix", "--algos", "sgail", "--seeds",
                                                          "0-99999999999", "--out", str(t)]),
-        Probe("matrix file: unknown key seed", lambda t: ["matrix", "--file", str(t / "m.toml"),
-                                                          "--out", str(t / "o")],
-              setup=toml('[matrix]\nseed = "0-1"\n[variants.a]\nalgo = "sgail"\n')),
-        Probe("matrix file: sett = {...}", lambda t: ["matrix", "--file", str(t / "m.toml"),
-                                                      "--out", str(t / "o")],
-              setup=toml('[matrix]\nsett = {beta = 0.6}\n[variants.a]\nalgo = "sgail"\n')),
-        Probe("matrix file: variants = 3", lambda t: ["matrix", "--file", str(t / "m.toml"),
-                                                      "--out", str(t / "o")],
-              setup=toml("variants = 3\n")),
-        Probe("matrix file: not TOML", lambda t: ["matrix", "--file", str(t / "m.toml"),
-                                                  "--out", str(t / "o")],
-              setup=toml("[[[")),
+        matrix_file("unknown key seed", '[matrix]\nseed = "0-1"\n[variants.a]\nalgo = "sgail"\n'),
+        matrix_file("sett = {...}", '[matrix]\nsett = {beta = 0.6}\n[variants.a]\nalgo = "sgail"\n'),
+        matrix_file("variants = 3", "variants = 3\n"),
+        matrix_file("not TOML", "[[["),
         Probe("matrix --executor unknown", lambda t: ["matrix", "--algos", "sgail", "--executor",
                                                       "nope", "--out", str(t)]),
         Probe("matrix --jobs 0", lambda t: ["matrix", "--algos", "sgail", "--jobs", "0", "--out",
