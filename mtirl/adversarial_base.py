@@ -206,22 +206,60 @@ class AdversarialImitation(Algorithm):
         }
         return rewards, metrics
 
+    @property
+    def warm(self) -> bool:
+        """The generator starts warm (``generator.init = bc``)."""
+        return self.config.generator.init == "bc"
+
+    def warm_start(self, expert: Trajectories) -> dict[str, float]:
+        """``generator.init = bc``, before the first collection: behaviour cloning of the policy
+        on the demonstrations under their contexts, max E_expert[log pi(a|s,c)]
+        (``bc_init_steps`` Adam steps), so that the first batch is the cloned policy's own.
+        The discriminator and V are warmed in the first :meth:`update`."""
+        if not self.warm:
+            return {}
+        return self.learner.pretrain(expert.with_context(self.expert_context(expert)))
+
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
         context = self.expert_context(expert)
         metrics: dict[str, float] = {}
-        if self.iteration == 0:
+        first_warm = self.warm and self.iteration == 0
+        if self.iteration == 0 and not self.warm:  # the cold start's optional cloning
             metrics |= self.learner.pretrain(expert.with_context(context))
         e, g = self.expert_steps(expert, context), generated.flat()
         with torch.no_grad():
             dlogpi_e, dlogpi_g = self.disc_log_pi(e), self.disc_log_pi(g)
-        for _ in range(self.config.disc_steps):
+        disc_steps = self.config.generator.init_disc_steps if first_warm else self.config.disc_steps
+        for _ in range(disc_steps):
             loss = self.discriminator_step(e, g, dlogpi_e, dlogpi_g)
         metrics |= self.extra_update(g)
         rewards, disc_metrics = self.generator_rewards(generated, e, g, dlogpi_e, dlogpi_g)
         metrics |= {"disc/loss": loss.item()} | disc_metrics | self.schedule_metrics()
+        if first_warm:
+            metrics |= self.warm_value(expert.with_context(context), e, generated, rewards)
         metrics |= self.learner.update(generated, rewards, valid_steps=g)
         self.iteration += 1
         return metrics
+
+    @torch.no_grad()
+    def _expert_rewards(self, expert: Trajectories, e: Steps) -> torch.Tensor:
+        """The generator's pseudo-reward [T, N] of every demonstration step (`e` =
+        ``expert.flat()``), as if the policy had taken it."""
+        log_pi = self.learner.log_prob(e.obs, e.context, e.actions, e.absorbing)
+        rewards = torch.zeros_like(expert.reward)
+        rewards[expert.valid] = self.pseudo_reward(self.f(e), e, log_pi)
+        return rewards
+
+    def warm_value(self, expert: Trajectories, e: Steps, generated: Trajectories,
+                   rewards: torch.Tensor) -> dict[str, float]:
+        """The warm start's value fit: V_phi regressed on the discounted returns of the
+        demonstrations and of the first batch under the warmed discriminator's pseudo-reward
+        (``init_value_steps`` Adam steps), so that the first advantages are not read off an
+        untrained V."""
+        expert_rewards = self._expert_rewards(expert, e)
+        metrics = self.learner.fit_value([(expert, expert_rewards), (generated, rewards)],
+                                         self.config.generator.init_value_steps)
+        return metrics | {"init/expert_reward_mean": expert_rewards[expert.valid].mean().item()}
 
     def expert_steps(self, expert: Trajectories, context: torch.Tensor) -> Steps:
         """``expert.with_context(context).flat()``, kept while the same demonstrations come
@@ -403,10 +441,18 @@ class PerTask(Algorithm):
         return dataclasses.replace(sel, task=torch.zeros(n, dtype=torch.int64),
                                    context=torch.ones(n, 1))
 
+    def warm_start(self, expert: Trajectories) -> dict[str, float]:
+        return self._merged([model.warm_start(self._part(expert, t.index))
+                             for t, model in zip(self.spec.tasks, self.models)])
+
     def update(self, expert: Trajectories, generated: Trajectories) -> dict[str, float]:
+        return self._merged([model.update(self._part(expert, t.index), self._part(generated, t.index))
+                             for t, model in zip(self.spec.tasks, self.models)])
+
+    def _merged(self, per_task: list[dict[str, float]]) -> dict[str, float]:
+        """Each model's metrics under ``key/<task>`` and their mean under ``key``."""
         merged: dict[str, list[float]] = {}
-        for t, model in zip(self.spec.tasks, self.models):
-            m = model.update(self._part(expert, t.index), self._part(generated, t.index))
+        for t, m in zip(self.spec.tasks, per_task):
             for key, value in m.items():
                 merged.setdefault(key, []).append(value)
                 merged.setdefault(f"{key}/{t.name}", []).append(value)

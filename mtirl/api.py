@@ -604,6 +604,12 @@ class Algorithm(abc.ABC):
     def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:
         """One training iteration; returns metrics named ``group/name`` (``disc/loss``...)."""
 
+    def warm_start(self, expert: Trajectories) -> dict[str, float]:
+        """Called once in a fresh run, before the first collection (default: nothing); e.g. a
+        behaviour-cloning start, so that the first batch is the started policy's own. Its
+        metrics join the first iteration's row."""
+        return {}
+
     @abc.abstractmethod
     def policy(self) -> Policy:
         """The current generator."""

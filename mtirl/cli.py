@@ -408,6 +408,9 @@ def matrix(
         help="comma-separated algorithms (each its own variant)")] = None,
     suites: Annotated[str | None, typer.Option(help="comma-separated suites")] = None,
     seeds: Annotated[str | None, typer.Option(help="seeds: N, A-B or a comma list")] = None,
+    demos: Annotated[str | None, typer.Option(
+        help="demonstrations per task as an axis, a comma list (1,4,30): each variant runs with "
+        "each count as the variant <name>-demos<N> (run.demos=N)")] = None,
     file: Annotated[Path | None, typer.Option(help="TOML matrix file with named variants")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="override for every cell")] = None,
     iterations: Annotated[int | None, typer.Option(
@@ -442,7 +445,9 @@ def matrix(
         Variant,
         cells_of,
         default_jobs,
+        demo_variants,
         load_matrix_file,
+        parse_demo_counts,
         parse_seeds,
         run_matrix,
         write_index,
@@ -458,6 +463,8 @@ def matrix(
             variants += [Variant(a.strip(), a.strip()) for a in algos.split(",") if a.strip()]
         if not variants:
             raise typer.BadParameter("give --algos or a --file with variants")
+        if demos is not None:
+            variants = demo_variants(variants, parse_demo_counts(demos))
         suite_list = [s.strip() for s in suites.split(",")] if suites else (file_suites or ["grid2"])
         seed_list = parse_seeds(seeds if seeds is not None else (file_seeds or "0"))
         common = {**common, **parse_set_options(set_ or [])}

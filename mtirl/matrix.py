@@ -175,6 +175,31 @@ def check_name(name: str, what: str = "variant name") -> str:
     return name
 
 
+MAX_DEMOS = 100_000
+"""The most demonstrations per task one cell asks for (beyond it is a typo)."""
+
+
+def parse_demo_counts(text: str) -> list[int]:
+    """``1,4,30`` -> [1, 4, 30]: demonstrations per task, each a positive integer, none twice."""
+    counts: list[int] = []
+    for part in str(text).split(","):
+        part = part.strip()
+        if not part.isdigit() or not 1 <= int(part) <= MAX_DEMOS:
+            raise ConfigError(f"--demos takes a comma list of counts from 1 to {MAX_DEMOS:,}, "
+                              f"got {part!r} in {text!r}")
+        counts.append(int(part))
+    if len(set(counts)) != len(counts):
+        raise ConfigError(f"--demos repeats a count: {text!r}")
+    return counts
+
+
+def demo_variants(variants: list[Variant], counts: list[int]) -> list[Variant]:
+    """Every variant once per demonstration count, named ``<name>-demos<N>`` with
+    ``run.demos=N`` after its own overrides (the axis wins over a variant's run.demos)."""
+    return [Variant(f"{v.name}-demos{n}", v.algo, {**v.overrides, "run.demos": str(n)})
+            for v in variants for n in counts]
+
+
 def cells_of(variants: list[Variant], suites: list[str], seeds: list[int],
              common: Mapping[str, str], *, force: bool = False) -> list[Cell]:
     names = [v.name for v in variants]

@@ -67,8 +67,24 @@ def _runs(folder: Path) -> list[dict[str, Any]]:
             warnings.warn(f"left out {summary_path.parent}: its metrics.jsonl cannot be read "
                           f"({type(exc).__name__}: {exc})", stacklevel=2)
             continue
+        summary["n_demos"] = _demo_count(summary_path.parent)
         runs.append(summary)
     return runs
+
+
+def _demo_count(run_dir: Path) -> int | None:
+    """The run's demonstrations per task (``run.demos`` of its config.json; None if unreadable)."""
+    try:
+        demos = json.loads((run_dir / "config.json").read_text())["run"]["demos"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError):
+        return None
+    return demos if isinstance(demos, int) else None
+
+
+def _demos_text(rs: list[dict[str, Any]]) -> str:
+    """The demonstrations per task of a group of runs: ``30``, or ``4/30`` if they differ."""
+    counts = sorted({r.get("n_demos") for r in rs if r.get("n_demos") is not None})
+    return "/".join(str(c) for c in counts) or "?"
 
 
 def _interval(scores: np.ndarray, reps: int = REPS,
@@ -120,6 +136,9 @@ def make_report(folder: Path) -> list[Path]:
                      "per_seed": " ".join(str(b["iteration"]) if b else "-" for b in bars)})
 
     rows += _control_rows(groups)
+    demos = {key: _demos_text(rs) for key, rs in groups.items()}
+    rows = [{"variant": r["variant"], "suite": r["suite"],
+             "demos": demos.get((r["variant"], r["suite"]), ""), **r} for r in rows]
 
     csv_path = folder / "table.csv"
     with csv_path.open("w", newline="") as fh:
@@ -127,14 +146,15 @@ def make_report(folder: Path) -> list[Path]:
         writer.writeheader()
         writer.writerows(rows)
 
-    md = ["| variant | suite | task | measure | seeds | mean [95% CI] | IQM | per seed |",
-          "|---|---|---|---|---:|---|---:|---|"]
+    md = ["| variant | suite | demos | task | measure | seeds | mean [95% CI] | IQM | per seed |",
+          "|---|---|---:|---|---|---:|---|---:|---|"]
     for r in rows:
+        head = f"| {r['variant']} | {r['suite']} | {r['demos']} | {r['task']} | {r['measure']} "
         if np.isnan(r["ci_low"]):
-            md.append(f"| {r['variant']} | {r['suite']} | {r['task']} | {r['measure']} | {r['seeds']} "
+            md.append(f"{head}| {r['seeds']} "
                       f"| {r['mean']:.0%} | | iterations: {r['per_seed']} |")
         else:
-            md.append(f"| {r['variant']} | {r['suite']} | {r['task']} | {r['measure']} | {r['seeds']} "
+            md.append(f"{head}| {r['seeds']} "
                       f"| {r['mean']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] | {r['iqm']:.3f} "
                       f"| {r['per_seed']} |")
     md += ["", TABLE_NOTE, "", f"curves.png: {BAND_TEXT}."]

@@ -66,7 +66,8 @@ class RetrainConfig:
         "ceiling control)", choices=("learned", "constant", "true"))
     generator: GeneratorConfig = param(
         factory=GeneratorConfig, doc="the fresh policy-gradient learner (default: the source "
-        "run's own settings; bc_init_steps is 0, there are no demonstrations)")
+        "run's own settings with no warm start, init none and bc_init_steps 0: there are no "
+        "demonstrations)")
 
 
 class Retrain(Algorithm):
@@ -217,7 +218,8 @@ def resolve_retrain(run_dir: Path | str, *, suite: str | None = None,
     if not isinstance(generator, GeneratorConfig):
         generator = GeneratorConfig()
     base = RetrainConfig(source=str(source.path),
-                         generator=dataclasses.replace(generator, bc_init_steps=0))
+                         generator=dataclasses.replace(generator, init="none",
+                                                                   bc_init_steps=0))
     if "source" in algo_over:
         raise ConfigError("the source is the RUN_DIR argument, not a --set key")
     algo_cfg = apply_overrides(base, algo_over, what="retrain")

@@ -472,10 +472,17 @@ class Training:
             for it in range(state.iteration, run.iterations):
                 state.iteration = it
                 t0 = time.perf_counter()
+                warm: dict[str, float] = {}
+                if it == 0:  # a fresh run (a resumed one starts from its checkpoint's iteration)
+                    torch.set_num_threads(self.update_threads)
+                    warm = algo.warm_start(self.demos)
+                    torch.set_num_threads(run.threads)
+                    _check_metrics(warm, self.run_spec.algo, it)
+                tw = time.perf_counter()
                 batch = self.collect(it)
                 t1 = time.perf_counter()
                 torch.set_num_threads(self.update_threads)
-                train = algo.update(self.demos, batch)
+                train = warm | algo.update(self.demos, batch)
                 torch.set_num_threads(run.threads)
                 t2 = time.perf_counter()
                 _check_metrics(train, self.run_spec.algo, it)
@@ -484,7 +491,7 @@ class Training:
                 for evaluator in self.evaluators:
                     row |= evaluator.on_iteration(state, algo, self.sink)
                 self.sink.metrics(it, row)
-                phases = {"collect": t1 - t0, "update": t2 - t1,
+                phases = {"collect": t1 - tw, "update": t2 - t1 + (tw - t0),
                           "evaluate_and_record": time.perf_counter() - t2}
                 self._write_timing(it, phases)
                 state.iteration = it + 1

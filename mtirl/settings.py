@@ -35,10 +35,25 @@ class GeneratorConfig:
     cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
     backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
     fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
+    init: Literal["none", "bc"] = param(
+        "none", "the generator's start: none (the papers' cold start; bc_init_steps > 0 still "
+        "clones the policy inside the first update, after the first collection) or bc, a warm "
+        "start from the demonstrations: behaviour cloning (bc_init_steps) before the first "
+        "collection, so that the first batch is the cloned policy's own; then, in the first "
+        "update, the discriminator warmed (init_disc_steps) and V fitted to the demonstrations' "
+        "and the first batch's returns under the warmed reward (init_value_steps) before the "
+        "first policy step", choices=("none", "bc"))
     bc_init_steps: int = param(
-        0, "full-batch Adam steps of behaviour cloning on the demonstrations before the first "
-        "policy update (0 = none, the papers' setting)", ge=0)
+        0, "full-batch Adam steps of behaviour cloning on the demonstrations (0 = none, the "
+        "papers' setting; under init=bc 0 means 1000)", ge=0)
     bc_init_lr: float = param(1e-3, "Adam learning rate of the behaviour-cloning warm start", gt=0.0)
+    init_disc_steps: int = param(
+        100, "init=bc: discriminator Adam steps in the first update (instead of disc_steps), "
+        "against the cloned policy's first batch", ge=1)
+    init_value_steps: int = param(
+        500, "init=bc: Adam steps (minibatches of value_minibatch) of V's regression on the "
+        "demonstrations' and the first batch's discounted returns under the warmed reward, "
+        "before the first advantages", ge=1)
     absorbing_log_pi: Literal["zero", "entropy"] = param(
         "zero", "log pi in the absorbing state, where no choice is made: zero (default) or minus "
         "the policy's entropy there, the expected log pi of a step. With continuous actions log pi "

@@ -22,8 +22,21 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from mtirl.evaluation import reaches  # noqa: E402
 
-ORDER = ("sgail", "airl", "infogail", "cgail")
+ORDER = ("bc", "sgail", "sgail-warm", "airl", "airl-warm", "infogail", "cgail")
 SUITE_ORDER = ("mw-reach2", "mw-push2", "mw-mt10", "maze2", "maze4")
+
+
+def label_of(run: Path, summary: dict) -> str:
+    """The run's label, with ``-warm`` for a warm start (``generator.init=bc``) and
+    ``-demos<N>`` where its demonstrations per task are not the default 30."""
+    config = json.loads((run / "config.json").read_text())
+    label = summary["label"]
+    if config["algorithm"].get("generator", {}).get("init") == "bc" and "warm" not in label:
+        label += "-warm"
+    demos = config["run"]["demos"]
+    if demos != 30 and "demos" not in label:
+        label += f"-demos{demos}"
+    return label
 
 
 def runs(folder: Path) -> dict[str, dict[str, list[Path]]]:
@@ -32,7 +45,8 @@ def runs(folder: Path) -> dict[str, dict[str, list[Path]]]:
     for path in sorted(folder.glob("*/*/seed*/summary.json")):
         s = json.loads(path.read_text())
         if s.get("status") == "complete":
-            out.setdefault(s["suite"], {}).setdefault(s["label"], []).append(path.parent)
+            label = label_of(path.parent, s)
+            out.setdefault(s["suite"], {}).setdefault(label, []).append(path.parent)
     return out
 
 
@@ -105,8 +119,8 @@ def many_tasks_table(by_algo: dict[str, list[Path]], tasks: list[str], trials: i
     lines = ["| algorithm | seed | task | final greedy | final sampled | best greedy (iteration) "
              "| final distance to goal (suite units: m on Meta-World, cells on PointMaze) |",
              "|---|---:|---|---:|---:|---|---:|"]
-    for algo, folders in by_algo.items():
-        for run in folders:
+    for algo in sorted(by_algo, key=lambda a: ORDER.index(a) if a in ORDER else 99):
+        for run in by_algo[algo]:
             s = json.loads((run / "summary.json").read_text())
             ev = evaluations(run)
             for t in tasks:
@@ -116,7 +130,9 @@ def many_tasks_table(by_algo: dict[str, list[Path]], tasks: list[str], trials: i
                              f"{round(ev[-1][f'eval/{t}/success_sampled'] * trials)}/{trials} | "
                              f"{round(best[f'eval/{t}/success'] * trials)}/{trials} "
                              f"({best['iteration']}) | {ev[-1][f'eval/{t}/final_distance']:.3f} |")
-            lines.append(f"| {algo} | {s['seed']} | **all** | {s['iterations']} iterations, "
+            good = sum(round(ev[-1][f"eval/{t}/success"] * trials) >= 0.9 * trials for t in tasks)
+            lines.append(f"| {algo} | {s['seed']} | **all** | **{good}/{len(tasks)} tasks at "
+                         f">= {0.9 * trials:.0f}/{trials}**; {s['iterations']} iterations, "
                          f"{s['env_steps']:,} env steps, {s['wall_time']:.0f} s | | | |")
     return lines + [""]
 

@@ -18,6 +18,10 @@ from mtirl.optim import Adam
 from mtirl.settings import GeneratorConfig
 
 
+WARM_BC_STEPS = 1000
+"""Behaviour-cloning steps of ``init = bc`` when ``bc_init_steps`` is left at 0."""
+
+
 class ValueFunction(nn.Module):
     """V_phi(s, c): concat(features(s), c) -> hidden -> 1. (The authors' s -> 128 plus c -> 128,
     added, is the same first layer written as two.)"""
@@ -88,10 +92,19 @@ class PolicyGradientLearner:
         metrics["gen/advantage_std"] = adv[acted].std().item() if acted.sum() > 1 else 0.0
         return metrics
 
-    def pretrain(self, expert: Trajectories) -> dict[str, float]:
-        """Behaviour cloning warm start: maximise E_expert[log pi(a|s,c)] for `bc_init_steps`
-        full-batch Adam steps (expert.context must hold the contexts to clone under)."""
+    @property
+    def bc_steps(self) -> int:
+        """Behaviour-cloning steps of the start: ``bc_init_steps``, or under ``init = bc`` its
+        default of WARM_BC_STEPS when that is 0."""
         steps = self.config.bc_init_steps
+        if self.config.init == "bc" and steps == 0:
+            return WARM_BC_STEPS
+        return steps
+
+    def pretrain(self, expert: Trajectories) -> dict[str, float]:
+        """Behaviour cloning: maximise E_expert[log pi(a|s,c)] for :attr:`bc_steps` full-batch
+        Adam steps (expert.context must hold the contexts to clone under)."""
+        steps = self.bc_steps
         if steps == 0:
             return {}
         demo = expert.flat(expert.acted)
@@ -102,6 +115,41 @@ class PolicyGradientLearner:
             loss.backward()
             opt.step()
         return {"gen/bc_init_loss": loss.item()}
+
+    def fit_value(self, parts: list[tuple[Trajectories, torch.Tensor]], steps: int) -> dict[str, float]:
+        """Regress V_phi on discounted returns of several batches at once (the warm start's
+        fit): for each (batch [T, N], rewards [T, N]) the Monte-Carlo return
+        G_t = sum_k gamma^k r_{t+k} of every valid step (lambda = 1, nothing bootstrapped), then
+        `steps` Adam steps on (V(s_t, c) - G_t)^2 over minibatches of all of them (passes over
+        the data in a fresh order each)."""
+        cfg = self.config
+        obs, absorbing, ctx, ys = [], [], [], []
+        for batch, rewards in parts:
+            zeros = torch.zeros(batch.horizon + 1, batch.n_episodes)
+            _, returns = gae(rewards, zeros, batch.done, batch.valid, cfg.gamma, 1.0)
+            flat = batch.flat()
+            obs.append(flat.obs)
+            absorbing.append(flat.absorbing)
+            ctx.append(flat.context)
+            ys.append(returns[batch.valid])
+        o, ab, c, y = torch.cat(obs), torch.cat(absorbing), torch.cat(ctx), torch.cat(ys)
+        n = y.shape[0]
+        mb = n if cfg.value_minibatch <= 0 else min(cfg.value_minibatch, n)
+        done = 0
+        while done < steps:
+            perm = torch.randperm(n, generator=self.rng)
+            for start in range(0, n, mb):
+                if done == steps:
+                    break
+                idx = perm[start:start + mb]
+                loss = ((self.value(o[idx], ab[idx], c[idx]) - y[idx]) ** 2).mean()
+                self.value_opt.zero_grad()
+                loss.backward()
+                self.value_opt.step()
+                done += 1
+        with torch.no_grad():
+            final = ((self.value(o, ab, c) - y) ** 2).mean().item()
+        return {"init/value_loss": final, "init/return_mean": y.mean().item()}
 
     def _update_value(self, batch: Trajectories, targets: torch.Tensor,
                       valid_steps: Steps | None = None) -> dict[str, float]:

@@ -1,17 +1,23 @@
-"""Where a trained mw-reach2 policy ends its greedy episodes, and what its discriminator pays there.
+"""Where a trained Meta-World policy ends its greedy episodes, and what its discriminator pays there.
 
-    python results/metaworld/diagnose.py RUN_DIR
+    python results/metaworld/diagnose.py RUN_DIR [RUN_DIR ...]
 
-Rolls out the run's checkpoint greedily from 16 starts (8 per goal, seed 5) and prints each
-slot's minimum and final distance to its goal, the policy's log standard deviations and, for
-failed slots, where the hand stopped and the policy's mean action there; then the pseudo-reward
-(S-GAIL: f - (1 - beta) log pi) on the expert's real and absorbing steps and along the last
-steps of failed and successful greedy episodes.
+For each run: first its training as metrics.jsonl logged it, every 10 iterations - the
+discriminator's verdict (mean D on expert and on generator steps, its accuracy), the
+pseudo-reward's mean and the advantages' spread, the policy's entropy, the stochastic batch's
+success - then its checkpoint rolled out greedily from 8 starts per task (seed 5): each slot's
+minimum and final distance to its goal, the policy's log standard deviations and, for failed
+slots, where the point stopped and the policy's mean action there. On suites with an object
+(push, MT10) also where the hand went: its closest approach to the object and how far the object
+moved. Then the pseudo-reward (S-GAIL: f - (1 - beta) log pi) on the expert's real and absorbing
+steps and along the last steps of failed and successful greedy episodes.
 """
 
 from __future__ import annotations
 
+import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -21,8 +27,29 @@ from mtirl.rewards import load_run
 from mtirl.rollout import collect
 
 
+TRAINING_KEYS = (("disc/expert_d", "D expert"), ("disc/generator_d", "D gen"),
+                 ("disc/accuracy", "D acc"), ("reward/mean", "reward"),
+                 ("gen/advantage_std", "adv std"), ("gen/entropy", "entropy"))
+
+
+def training_table(run_dir: str) -> None:
+    """The training's own log, every 10 iterations (and the last)."""
+    rows = [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+    tasks = sorted({k.split("/")[1] for r in rows for k in r if k.startswith("train/")})
+    head = ["it", *(w for _, w in TRAINING_KEYS), *(f"batch {t}" for t in tasks)]
+    print(" ".join(f"{h:>10}" for h in head))
+    for r in rows:
+        if r["iteration"] % 10 and r is not rows[-1]:
+            continue
+        cells = [f"{r.get(k, float('nan')):10.3f}" for k, _ in TRAINING_KEYS]
+        cells += [f"{r.get(f'train/{t}/success', float('nan')):10.2f}" for t in tasks]
+        print(f"{r['iteration']:>10} " + " ".join(cells))
+
+
 def main(run_dir: str) -> None:
     torch.set_num_threads(1)
+    print(f"== {run_dir}")
+    training_table(run_dir)
     run = load_run(run_dir)
     algo, suite = run.algo, run.suite
     env = suite.make_env(8, 123)
@@ -42,6 +69,15 @@ def main(run_dir: str) -> None:
           "episodes reached the goal")
     print("min distance per slot  ", np.round(dist.min(0), 4))
     print("final distance per slot", np.round(dist[-1], 4))
+    if suite.name != "mw-reach2":  # the point that must reach the goal is an object
+        scale = suite.config.position_scale
+        obs = batch.obs.numpy()  # hand xyz [0:3], first object's xyz [4:7], in decimetres
+        real = ~batch.absorbing.numpy()
+        hand_obj = np.where(real, np.linalg.norm(obs[..., 0:3] - obs[..., 4:7], axis=-1) / scale,
+                            np.inf)
+        moved = np.linalg.norm(np.stack(positions)[-1] - np.stack(positions)[0], axis=-1)
+        print("hand's closest approach to the object per slot", np.round(hand_obj.min(0), 3))
+        print("how far the object moved per slot             ", np.round(moved, 3))
     policy = algo.policy()
     print("log std", np.round(policy.log_std.detach().numpy(), 3))
     with torch.no_grad():
@@ -72,4 +108,5 @@ def main(run_dir: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    for arg in sys.argv[1:]:
+        main(arg)

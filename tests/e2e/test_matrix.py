@@ -103,3 +103,38 @@ def test_dotted_variant_name_gets_a_quoting_hint(tmp_path):
     path.write_text('[variants."sgail-b0.9"]\nalgo = "sgail"\nset = { beta = 0.9 }\n')
     variants, *_ = load_matrix_file(path)
     assert variants[0].name == "sgail-b0.9" and variants[0].overrides == {"beta": "0.9"}
+
+
+def test_demo_counts_parse_and_name_their_variants():
+    from mtirl.matrix import demo_variants, parse_demo_counts
+
+    assert parse_demo_counts("1, 4,30") == [1, 4, 30]
+    for bad in ("0", "x", "1,1", "-3", "2.5", ""):
+        with pytest.raises(ConfigError, match="--demos"):
+            parse_demo_counts(bad)
+    out = demo_variants([Variant("sgail-warm", "sgail", {"generator.init": "bc", "run.demos": "9"})],
+                        [1, 30])
+    assert [(v.name, v.algo, dict(v.overrides)) for v in out] == [
+        ("sgail-warm-demos1", "sgail", {"generator.init": "bc", "run.demos": "1"}),
+        ("sgail-warm-demos30", "sgail", {"generator.init": "bc", "run.demos": "30"})]
+
+
+def test_matrix_demos_axis_folders_and_report(tmp_path):
+    out = tmp_path / "mx"
+    args = ["matrix", "--algos", "bc", "--demos", "1,5", "--seeds", "0-1", "--iterations", "2",
+            "--set", "run.eval_all_starts=false", "--jobs", "1", "--out", str(out)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for n in (1, 5):
+        cfg = json.loads((out / "grid2" / f"bc-demos{n}" / "seed1" / "config.json").read_text())
+        assert cfg["run"]["demos"] == n and cfg["label"] == f"bc-demos{n}"
+    result = runner.invoke(app, ["report", str(out)], terminal_width=250)
+    assert result.exit_code == 0, result.output
+    import csv
+
+    rows = list(csv.DictReader((out / "table.csv").open()))
+    assert {(r["variant"], r["demos"]) for r in rows} == {("bc-demos1", "1"), ("bc-demos5", "5")}
+    md = (out / "table.md").read_text()
+    assert "| variant | suite | demos | task |" in md and "| bc-demos5 | grid2 | 5 | top_right |" in md
+    bad = runner.invoke(app, ["matrix", "--algos", "bc", "--demos", "0,5", "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "--demos" in bad.output and not (tmp_path / "b").exists()
