@@ -17,7 +17,6 @@ from mtirl.nets import UniqueRowsMLP, forward_from, mlp, state_features, unique_
 from mtirl.optim import Adam
 from mtirl.settings import GeneratorConfig
 
-
 WARM_BC_STEPS = 1000
 """Behaviour-cloning steps of ``init = bc`` when ``bc_init_steps`` is left at 0."""
 

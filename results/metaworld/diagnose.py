@@ -26,7 +26,6 @@ from mtirl.demos import get_demos
 from mtirl.rewards import load_run
 from mtirl.rollout import collect
 
-
 TRAINING_KEYS = (("disc/expert_d", "D expert"), ("disc/generator_d", "D gen"),
                  ("disc/accuracy", "D acc"), ("reward/mean", "reward"),
                  ("gen/advantage_std", "adv std"), ("gen/entropy", "entropy"))
