@@ -130,6 +130,18 @@ def probes(base: Path) -> list[Probe]:
                      "--iterations", "2", "--jobs", "1", "--out", str(tmp), *FAST)
         assert done.returncode == 0, done.stderr
 
+    def read_only(tmp: Path) -> None:
+        """`tmp/ro`: a read-only tmpfs as root (root writes into a chmod 555 folder anyway),
+        a chmod 555 folder otherwise."""
+        (tmp / "ro").mkdir()
+        if os.geteuid() != 0:
+            (tmp / "ro").chmod(0o555)
+        elif subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m,ro", "tmpfs",
+                             str(tmp / "ro")], capture_output=True).returncode == 0:
+            _MOUNTS.append(tmp / "ro")
+        else:
+            raise RuntimeError("cannot mount a read-only tmpfs here (needs the mount capability)")
+
     def matrix_file(what: str, text: str) -> Probe:
         """`mtirl matrix --file` of a malformed matrix file."""
         return Probe(f"matrix file: {what}", lambda t: ["matrix", "--file", str(t / "m.toml"),
@@ -145,6 +157,14 @@ def probes(base: Path) -> list[Probe]:
         Probe("run --set disc_lr=inf", lambda t: run_args(t, "--set", "disc_lr=inf")),
         Probe("run --set generator.max_kl=inf", lambda t: run_args(t, "--set", "generator.max_kl=inf")),
         Probe("run --set beta=nan", lambda t: run_args(t, "--set", "beta=nan")),
+        Probe("run --set disc_lr=1e38 (float32 overflow)", lambda t: run_args(
+            t, "--set", "disc_lr=1e38"), expect=1),
+        Probe("run --out a read-only folder", lambda t: [
+            "run", "--iterations", "1", "--out", str(t / "ro"), *FAST], expect=1, setup=read_only,
+              guard=lambda t: [t / "ro"]),
+        Probe("matrix --out under a read-only folder", lambda t: [
+            "matrix", "--algos", "sgail", "--iterations", "1", "--out", str(t / "ro" / "m"),
+            *FAST], expect=1, setup=read_only, guard=lambda t: [t / "ro"]),
         Probe("run --out a file", lambda t: ["run", "--out", str(t / "afile")], setup=afile,
               guard=lambda t: [t / "afile"]),
         Probe("run --out under a file", lambda t: ["run", "--out", str(t / "afile" / "x")],
@@ -214,6 +234,7 @@ def probes(base: Path) -> list[Probe]:
 
 
 _OPEN: list[socket.socket] = []
+_MOUNTS: list[Path] = []
 
 
 def run_probe(probe: Probe, tmp: Path) -> dict:
@@ -246,7 +267,12 @@ def main() -> None:
         for i, probe in enumerate(probes(base)):
             tmp = Path(scratch) / f"p{i:02d}"
             tmp.mkdir()
-            rows.append(run_probe(probe, tmp))
+            try:
+                rows.append(run_probe(probe, tmp))
+            finally:
+                for where in _MOUNTS:
+                    subprocess.run(["umount", "-l", str(where)], capture_output=True)
+                _MOUNTS.clear()
             r = rows[-1]
             print(f"{r['probe']:45s} exit {r['exit']:>3} (want {r['expected']})  "
                   f"{'one line' if r['one_line'] else 'NOT ONE LINE'}  "

@@ -130,6 +130,9 @@ def _described(name: str) -> tuple[str, registry.Described]:
 def demos(
     suite: Annotated[str, typer.Option(help="suite name")] = "grid2",
     set_: Annotated[list[str] | None, typer.Option("--set", help="run.demos=N, suite.key=value ...")] = None,
+    export_minari: Annotated[str | None, typer.Option(
+        "--export-minari", metavar="ID", help="also write them as the local Minari dataset ID "
+        "(namespace/name-v0; needs the minari extra)")] = None,
 ) -> None:
     """Generate (or find) the cached expert demonstrations a run of this suite will use."""
     from mtirl.demos import get_demos_info, load_demos, validate_demos
@@ -145,7 +148,18 @@ def demos(
             suite, {k[4:]: v for k, v in overrides.items() if k.startswith("run.")},
             {k[6:]: v for k, v in overrides.items() if k.startswith("suite.")})
         suite_obj = suite_cls(suite_cfg)
-        if run_cfg.demo_file:
+        if export_minari is not None and run_cfg.demo_file:
+            raise MtirlError("--export-minari writes the suite's own demonstrations; leave "
+                             "run.demo_file out")
+        if run_cfg.demo_file.startswith("minari:"):
+            from mtirl.minari_io import load_minari
+
+            path = Path(run_cfg.demo_file)
+            trajs = load_minari(run_cfg.demo_file[len("minari:"):], suite_obj, run_cfg.terminal,
+                                run_cfg.demo_tasks)
+            validate_demos(trajs, suite_obj, path)
+            how = "read from a local Minari dataset (run.demo_file)"
+        elif run_cfg.demo_file:
             path = Path(run_cfg.demo_file)
             trajs, _ = load_demos(path)
             validate_demos(trajs, suite_obj, path)
@@ -155,6 +169,14 @@ def demos(
                                                     run_cfg.terminal)
             how = f"generated now and cached {CACHE_WHERE}" if generated else \
                 f"found in the cache {CACHE_WHERE}"
+        exported = None
+        if export_minari is not None:
+            from mtirl.minari_io import datasets_path, export_demos
+
+            dataset = export_minari
+            export_demos(suite_obj, dataset, run_cfg.demos, run_cfg.demo_seed, run_cfg.terminal,
+                         cached=trajs)
+            exported = f"written as the local Minari dataset {dataset} ({datasets_path()})"
     except MtirlError as exc:
         raise _fail(exc) from None
     table = Table("task", "episodes", "successes", "mean length")
@@ -164,6 +186,9 @@ def demos(
                       f"{trajs.length[m].float().mean().item():.2f}")
     console.print(table)
     console.print(f"demonstrations {how}", soft_wrap=True)
+    if exported:
+        console.print(f"demonstrations {exported}; train on it with --set "
+                      f"run.demo_file=minari:{export_minari}", soft_wrap=True, highlight=False)
     # the path stays the last line, alone, so scripts can take it from there
     console.print(f"demonstrations: {path}", soft_wrap=True)
 
@@ -245,7 +270,7 @@ def run(
             kept = (f"the last good checkpoint is kept in {path}"
                     if (path / "checkpoint.pt").exists() else
                     f"no checkpoint was written before it (run folder {path})")
-            err_console.print(f"[bold red]numerical fault:[/] {exc}; {kept}", soft_wrap=True)
+            err_console.print(f"[bold red]error:[/] numerical fault: {exc}; {kept}", soft_wrap=True)
             raise typer.Exit(1) from None
         except OSError as exc:
             raise _write_failed(exc, path) from None
@@ -392,7 +417,7 @@ def retrain(
     except MtirlError as exc:
         raise _fail(exc) from None
     except FloatingPointError as exc:
-        err_console.print(f"[bold red]numerical fault:[/] {exc}", soft_wrap=True)
+        err_console.print(f"[bold red]error:[/] numerical fault: {exc}", soft_wrap=True)
         raise typer.Exit(1) from None
     except OSError as exc:
         raise _write_failed(exc, spec.path) from None
@@ -540,6 +565,8 @@ def matrix(
             results, stopped = stop.results, stop
         except MtirlError as exc:  # the executor could not start: no cell has run
             raise _fail(exc) from None
+        except OSError as exc:  # the matrix folder itself cannot be made or written
+            raise _os_error(exc) from None
     if not live_view:  # the live view's last line, once, for the log
         console.print(counts_line(), highlight=False, soft_wrap=True)
     finished = {r["cell"] for r in results if r["status"] != "interrupted"}

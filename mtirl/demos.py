@@ -41,14 +41,17 @@ def demo_path(suite: Suite, per_task: int, seed: int, terminal: str) -> Path:
     return cache_dir() / "demos" / name
 
 
-def make_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode) -> Trajectories:
-    """`per_task` expert episodes of every task from the suite's random starts."""
+def make_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode,
+               ends: dict[str, torch.Tensor] | None = None) -> Trajectories:
+    """`per_task` expert episodes of every task from the suite's random starts (`ends`: see
+    :func:`mtirl.rollout.collect`)."""
     env = suite.make_env(per_task, seed)
     try:
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
         context = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
         return collect(env, suite.expert(), context, horizon=suite.spec.horizon, terminal=terminal,
-                       deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed)
+                       deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed,
+                       ends=ends)
     finally:
         env.close()
 

@@ -39,12 +39,15 @@ def _check_env_output(env, obs, info, where: str, *rest) -> None:
 def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *, horizon: int,
             terminal: TerminalMode, deterministic: bool, generator: torch.Generator | None,
             seed: int | None = None, options: dict[str, Any] | None = None,
-            positions: list[np.ndarray] | None = None) -> Trajectories:
+            positions: list[np.ndarray] | None = None,
+            ends: dict[str, torch.Tensor] | None = None) -> Trajectories:
     """Run one episode in every slot of `env` (reset first) and return them padded to `horizon`.
 
     See :class:`mtirl.api.Trajectories` for how terminal states are padded under each `terminal`
     mode. If `positions` is a list and the environment gives ``info["position"]``, the
-    per-step position arrays are appended to it (for drawing rollouts).
+    per-step position arrays are appended to it (for drawing rollouts). If `ends` is a dict it
+    receives what the padding hides: ``final_obs`` [N, d], the state each episode ended in, and
+    ``terminated`` [N], whether the environment terminated it (for exporting episodes whole).
     """
     obs, info = env.reset(seed=seed, options=options)
     n = env.num_envs
@@ -62,6 +65,7 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     success = torch.zeros(n, dtype=torch.bool)
     length = torch.zeros(n, dtype=torch.int64)
     state = torch.full((n,), _RUNNING)
+    terminated = torch.zeros(n, dtype=torch.bool)
     cur = torch.as_tensor(np.asarray(obs, dtype=np.float32))
     if positions is not None and "position" not in info:
         positions = None
@@ -91,6 +95,7 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
             positions.append(np.asarray(info["position"]).copy())
         term = torch.as_tensor(np.asarray(term)) & running
         trunc = torch.as_tensor(np.asarray(trunc)) & running
+        terminated |= term
         reward[t] = torch.where(running, torch.as_tensor(np.asarray(r, dtype=np.float32)), 0.0)
         length += running.to(torch.int64)
         success |= torch.as_tensor(np.asarray(info["success"], dtype=bool)) & running
@@ -113,6 +118,8 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     running = state == _RUNNING
     obs_buf[horizon] = torch.where(running.unsqueeze(-1), cur, obs_buf[horizon])
     absorbing[horizon] = state == _ABSORBING
+    if ends is not None:
+        ends["final_obs"], ends["terminated"] = cur.clone(), terminated
     return Trajectories(obs=obs_buf, actions=act_buf, task=task, context=context.to(torch.float32),
                         valid=valid, absorbing=absorbing, done=done, reward=reward,
                         success=success, length=length)

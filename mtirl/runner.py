@@ -9,6 +9,7 @@ writer at a time), prepares or resumes the folder, and hands over to :class:`Tra
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -17,7 +18,7 @@ import signal
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -273,6 +274,20 @@ def _check_metrics(metrics: Any, algo: str, iteration: int) -> None:
             raise FloatingPointError(f"{key} became {value} at iteration {iteration}")
 
 
+@contextlib.contextmanager
+def _overflow_is_numerical(iteration: int) -> Iterator[None]:
+    """torch's "value cannot be converted to type float without overflow" (a setting such as
+    ``disc_lr=1e38``, finite as a Python float, that overflows float32 inside an update) is a
+    numerical fault like a NaN metric: one line, not a traceback."""
+    try:
+        yield
+    except RuntimeError as exc:
+        if "overflow" not in str(exc):
+            raise
+        raise FloatingPointError(f"{exc} at iteration {iteration} (a setting too large for "
+                                 "float32?)") from exc
+
+
 def check_rows(path: Path, next_iteration: int) -> None:
     """Refuse to resume onto a JSON-lines file that lost rows: every iteration before
     `next_iteration` must be there, in order, each row whole. Only the last line may be torn
@@ -335,6 +350,16 @@ def _truncate_rows(path: Path, next_iteration: int) -> None:
 # -- one run ----------------------------------------------------------------------------------
 
 def _demonstrations(run: RunConfig, suite: Suite) -> tuple[Trajectories, Path]:
+    if run.demo_tasks and not run.demo_file.startswith("minari:"):
+        raise ConfigError("run.demo_tasks applies to Minari datasets only "
+                          "(run.demo_file=minari:<dataset id>)")
+    if run.demo_file.startswith("minari:"):
+        from mtirl.minari_io import load_minari
+
+        name = run.demo_file[len("minari:"):]
+        demos = load_minari(name, suite, run.terminal, run.demo_tasks)
+        validate_demos(demos, suite, Path(run.demo_file))
+        return demos, Path(run.demo_file)
     if run.demo_file:
         demo_file = Path(run.demo_file)
         demos, _ = load_demos(demo_file)
@@ -475,14 +500,16 @@ class Training:
                 warm: dict[str, float] = {}
                 if it == 0:  # a fresh run (a resumed one starts from its checkpoint's iteration)
                     torch.set_num_threads(self.update_threads)
-                    warm = algo.warm_start(self.demos)
+                    with _overflow_is_numerical(it):
+                        warm = algo.warm_start(self.demos)
                     torch.set_num_threads(run.threads)
                     _check_metrics(warm, self.run_spec.algo, it)
                 tw = time.perf_counter()
                 batch = self.collect(it)
                 t1 = time.perf_counter()
                 torch.set_num_threads(self.update_threads)
-                train = warm | algo.update(self.demos, batch)
+                with _overflow_is_numerical(it):
+                    train = warm | algo.update(self.demos, batch)
                 torch.set_num_threads(run.threads)
                 t2 = time.perf_counter()
                 _check_metrics(train, self.run_spec.algo, it)

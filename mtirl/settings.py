@@ -88,7 +88,11 @@ class RunConfig:
     demos: int = param(30, "expert demonstrations per task (the paper's text: 30)", ge=1)
     demo_seed: int = param(0, "seed of the demonstration set (fixed across run seeds)", ge=0)
     demo_file: str = param("", "a demonstration .npz to use instead of the suite's expert "
-                           "(as `mtirl demos` writes; empty = generate and cache)")
+                           "(as `mtirl demos` writes), or minari:<dataset id> for a local Minari "
+                           "dataset; empty = generate and cache")
+    demo_tasks: str = param("", "the task of each episode of a Minari dataset: '' = its 'task' "
+                            "info, task=<name> = all one task, goal[:<radius>] = the task whose "
+                            "goal is within radius of its desired_goal")
     terminal: Literal["absorbing", "goal_row", "none"] = param(
         "absorbing", "terminal handling: absorbing state (default; no reward stops at the goal),"
         " goal_row (the authors' extra goal row), none (the episode just ends)")

@@ -78,3 +78,29 @@ def _no_maze_files_left():
     yield
     left = maze_files() - before
     assert not left, f"files left in the temporary directory: {sorted(left)}"
+
+
+@pytest.fixture
+def tmpfs(tmp_path):
+    """A factory of small real file systems: ``tmpfs(size_mib, read_only=False)`` mounts a tmpfs
+    in a new folder under tmp_path and returns that folder (unmounted after the test). Skips where
+    mounting is not allowed (not root, or a container without the capability)."""
+    import shutil
+    import subprocess
+
+    mounted = []
+
+    def make(size_mib: int, read_only: bool = False):
+        where = tmp_path / f"fs{len(mounted)}"
+        where.mkdir()
+        opts = f"size={size_mib}m" + (",ro" if read_only else "")
+        if shutil.which("mount") is None or subprocess.run(
+                ["mount", "-t", "tmpfs", "-o", opts, "tmpfs", str(where)],
+                capture_output=True).returncode != 0:
+            pytest.skip("cannot mount a tmpfs here (needs root and the mount capability)")
+        mounted.append(where)
+        return where
+
+    yield make
+    for where in reversed(mounted):
+        subprocess.run(["umount", "-l", str(where)], capture_output=True)

@@ -75,6 +75,13 @@ def test_non_finite_settings_are_refused(tmp_path, setting):
     assert not list(tmp_path.rglob("*.jsonl"))
 
 
+def test_a_finite_setting_that_overflows_float32_is_one_line(tmp_path):
+    """disc_lr=1e38 passes the finiteness check, then overflows inside Adam's step."""
+    done = cli("run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1", "--out",
+               str(tmp_path), "--set", "disc_lr=1e38", *FAST)
+    assert_one_line(done, 1, "numerical fault", "overflow", "iteration 0")
+
+
 def _trajectories(actions: torch.Tensor, obs_dim: int, n_tasks: int) -> Trajectories:
     t, n = actions.shape[:2]
     return Trajectories(obs=torch.zeros(t + 1, n, obs_dim), actions=actions,
@@ -187,9 +194,7 @@ def test_a_piped_matrix_prints_one_line_per_cell(tmp_path):
     assert any(ln.startswith("matrix folder:") for ln in lines), done.stdout
 
 
-def test_an_out_that_is_a_file_or_read_only_is_one_line(tmp_path):
-    import os
-
+def test_an_out_that_is_a_file_is_one_line(tmp_path):
     afile = tmp_path / "afile"
     afile.write_text("x")
     for args in (["run", "--algo", "sgail", "--iterations", "1", "--out", str(afile)],
@@ -197,16 +202,26 @@ def test_an_out_that_is_a_file_or_read_only_is_one_line(tmp_path):
                  ["matrix", "--algos", "sgail", "--iterations", "1", "--out", str(afile)]):
         assert_one_line(cli(*args), 2, "is a file")
     assert afile.read_text() == "x"
+
+
+def test_a_read_only_out_is_one_line(tmp_path, tmpfs):
+    """A folder on a read-only file system (root writes into a chmod 555 folder anyway)."""
+    import os
+
     if os.geteuid() == 0:
-        return  # root writes into a read-only folder: nothing to refuse
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
+        ro = tmpfs(1, read_only=True)
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
     try:
-        done = cli("run", "--algo", "sgail", "--iterations", "1", "--out", str(ro), *FAST)
-        assert_one_line(done, 1, "cannot write")
+        for args in (["run", "--algo", "sgail", "--iterations", "1", "--out", str(ro), *FAST],
+                     ["matrix", "--algos", "sgail", "--iterations", "1", "--out", str(ro / "m")]):
+            assert_one_line(cli(*args), 1, "cannot write")
+        assert not list(ro.iterdir())
     finally:
-        ro.chmod(0o755)
+        if os.geteuid() != 0:
+            ro.chmod(0o755)
 
 
 def test_view_web_checks_its_ports_first_and_serves_on_loopback(tmp_path):

@@ -184,6 +184,66 @@ def test_a_full_disk_ends_the_run_with_one_line_and_the_checkpoint_whole(tmp_pat
     assert not list(folder.glob("*.tmp")) and not list(folder.glob(".*.tmp"))
 
 
+def _fill(folder: Path) -> None:
+    """Write zeros into `folder` until its file system says it is full."""
+    chunk = bytes(1 << 20)
+    with open(folder / "filler", "wb", buffering=0) as fh:
+        try:
+            while True:
+                fh.write(chunk)
+        except OSError as exc:
+            assert exc.errno == errno.ENOSPC, exc
+    with open(folder / "filler2", "wb", buffering=0) as fh:  # the last partial MiB
+        try:
+            while True:
+                fh.write(bytes(4096))
+        except OSError:
+            pass
+
+
+def test_a_real_full_disk_stops_a_recording_run_in_one_line(tmpfs):
+    """The same on a real file system (a 64 MiB tmpfs) filled up while a run with its Rerun
+    recording is going, in a subprocess: exit 1 within a minute, one line, the last checkpoint
+    loads, every metrics row is whole, summary.json is whole or absent, no temporary file."""
+    import subprocess
+    import sys
+
+    fs = tmpfs(64)
+    folder = fs / RUN
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mtirl.cli", "run", "--algo", "sgail", "--suite", "grid2",
+         "--iterations", "5000", "--out", str(fs), "--set", "run.checkpoint_every=2",
+         "--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
+         "--set", "run.eval_all_starts=false"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not ((folder / "checkpoint.pt").exists() and (folder / "metrics.jsonl").exists()
+                   and len((folder / "metrics.jsonl").read_text().splitlines()) >= 4):
+            assert proc.poll() is None, proc.stderr.read()
+            assert time.monotonic() < deadline, "the run never wrote its first checkpoint"
+            time.sleep(0.2)
+        _fill(fs)
+        filled = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        print(f"stopped {time.monotonic() - filled:.1f} s after the disk filled")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 1, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error:"), err
+    assert "No space left" in lines[0] or "left on the disk" in lines[0], lines[0]
+    (fs / "filler").unlink()
+    assert load_checkpoint(folder / "checkpoint.pt")["loop"]["iteration"] >= 2
+    rows = [json.loads(r) for r in (folder / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == list(range(len(rows)))
+    if (folder / "summary.json").exists():
+        assert json.loads((folder / "summary.json").read_text())["status"] == "failed"
+    assert not [p.name for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
 def test_a_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
     real = torch.save
     calls = {"n": 0}
