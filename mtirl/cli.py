@@ -719,6 +719,17 @@ def _one_line_warning(message, category, filename, lineno, line=None) -> str:
     return f"warning: {message}\n"
 
 
+def _given_value(param: Any, argv: list[str]) -> str | None:
+    """The value the command line gave an option (``--iterations abc`` or ``--iterations=abc``)."""
+    for opt in getattr(param, "opts", None) or []:
+        for i, arg in enumerate(argv):
+            if arg == opt and i + 1 < len(argv):
+                return argv[i + 1]
+            if arg.startswith(opt + "="):
+                return arg[len(opt) + 1:]
+    return None
+
+
 def main() -> None:
     warnings.formatwarning = _one_line_warning
     try:
@@ -733,7 +744,11 @@ def main() -> None:
         if message is None or not hasattr(exc, "exit_code"):
             raise
         command = getattr(getattr(exc, "ctx", None), "command_path", "mtirl")
-        err_console.print(f"[bold red]error:[/] {escape(message())} (see {command} --help)",
+        text = message()
+        given = _given_value(getattr(exc, "param", None), sys.argv[1:])
+        if given is not None and repr(given) not in text and f'"{given}"' not in text:
+            text += f" (got {given!r})"  # typer >= 0.29's messages leave the value out
+        err_console.print(f"[bold red]error:[/] {escape(text)} (see {command} --help)",
                           highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     if isinstance(code, int) and not isinstance(code, bool) and code:

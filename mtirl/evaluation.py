@@ -25,54 +25,18 @@ the code of the best one-to-one code-to-task assignment (Hungarian algorithm,
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
 
 from mtirl.api import Algorithm, Policy, Suite
+from mtirl.eval_setup import EvalSetup, Evaluator, due, task_context
 from mtirl.rollout import collect
 from mtirl.sinks import Sink
 from mtirl.state import LoopState
 
-
-@runtime_checkable
-class Evaluator(Protocol):
-    """Runs after each iteration's update; returns metrics for the row (often none)."""
-
-    def on_iteration(self, state: LoopState, algo: Algorithm, sink: Sink) -> dict[str, float]: ...
-
-
-@dataclass
-class EvalSetup:
-    """What the evaluators of one run are built from."""
-
-    suite: Suite
-    run: Any
-    """The run's :class:`mtirl.runner.RunConfig`."""
-    seed: int
-    """The run seed."""
-    generator: torch.Generator
-    """Drives sampled evaluation actions (checkpointed with the loop)."""
-    clock: Callable[[], float]
-    """Training seconds so far."""
-
-    @property
-    def eval_seed(self) -> int:
-        """Base of the per-iteration evaluation start seeds (``eval_seed + iteration``)."""
-        return (self.seed + 1) * 1_000_003
-
-    def due(self, every: int, iteration: int) -> bool:
-        """Whether a `every`-iterations schedule fires now (it always fires at the last one)."""
-        return due(every, iteration, self.run.iterations)
-
-
-def due(every: int, iteration: int, iterations: int) -> bool:
-    """Whether an `every`-iterations schedule of a run of `iterations` fires at `iteration`: at
-    every multiple of `every`, and always at the last iteration."""
-    return iteration % every == 0 or iteration == iterations - 1
+__all__ = ["EvalSetup", "Evaluator", "due", "task_context"]  # defined in mtirl.eval_setup
 
 
 @dataclass
@@ -196,14 +160,6 @@ def evaluate(suite: Suite, algo: Algorithm, env, all_env, all_options, terminal:
         length[slots] = greedy.length.numpy()[slots]
         success[slots] = greedy.success.numpy()[slots]
     return Evaluation(metrics, task, positions, length, success, best)
-
-
-def task_context(algo: Algorithm, task: int, n: int, assignment: list[int] | None) -> torch.Tensor:
-    """The context standing for `task`: its one-hot, or for latent codes its assigned code."""
-    if algo.n_codes is None:
-        return algo.context(torch.full((n,), task))
-    code = assignment[task] if assignment is not None else task % algo.n_codes
-    return algo.code_context(torch.full((n,), code))
 
 
 class RolloutEvaluation:

@@ -2,14 +2,15 @@
 
     from mtirl.plugin import Algorithm, Suite, SuiteSpec, TaskSpec, Trajectories, param, ...
 
-Names not listed in ``__all__`` here (and modules other than this one and :mod:`mtirl.testing`)
-are private and may change without notice. Check :data:`API_VERSION` to guard against an
-incompatible mtirl:
+Names not listed in ``__all__`` here (and modules other than this one, :mod:`mtirl.plugin_config`
+and :mod:`mtirl.testing`) are private and may change without notice. Declare the plugin API your
+module is built for, and the registry refuses it in one line on an incompatible mtirl (while the
+major is 0 every minor version breaks; see :func:`api_compatible`):
 
-    from mtirl.plugin import API_VERSION
-    assert API_VERSION.split(".")[0] == "0"
+    MTIRL_API = "0.2"
 """
 
+from mtirl import api_compatible
 from mtirl.adversarial_base import AdversarialConfig, AdversarialImitation, PerTask
 from mtirl.adversarial_math import (
     airl_logit,
@@ -37,7 +38,7 @@ from mtirl.api import (
     steps_of,
 )
 from mtirl.config import param
-from mtirl.evaluation import EvalSetup, Evaluator, task_context
+from mtirl.eval_setup import EvalSetup, Evaluator, task_context
 from mtirl.generator import (
     CategoricalPolicy,
     ConditionedPolicy,
@@ -51,7 +52,7 @@ from mtirl.sinks import Sink, SinkSetup
 from mtirl.state import LoopState
 
 __all__ = [
-    "API_VERSION",
+    "API_VERSION", "api_compatible",
     # contracts and batch types
     "Algorithm", "AlgorithmContext", "Policy", "Scene", "Suite", "SuiteSpec", "TaskSpec",
     "Trajectories", "ValueMapSpec", "Steps", "steps_of", "register_task_envs", "TabularMDP",

@@ -102,9 +102,40 @@ def load(kind: str, name: str) -> Any:
     return _load_entry(table[name])
 
 
+def _declared_api(module_name: str) -> str | None:
+    """The module's ``MTIRL_API = "X.Y"``, read from its source without importing it (a plugin
+    built for another API may fail on import), or None if it declares none."""
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except (ImportError, ValueError):
+        return None
+    tree = _module_tree(spec.origin) if spec is not None and spec.origin else None
+    for node in tree.body if tree is not None else []:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == "MTIRL_API" for t in node.targets) \
+                and isinstance(node.value, ast.Constant):
+            return str(node.value.value)
+    return None
+
+
+def _check_api(entry: Entry, declared: str | None) -> None:
+    from mtirl import API_VERSION, api_compatible
+
+    if declared is not None and not api_compatible(declared):
+        raise PluginLoadError(
+            f"{entry.kind} {entry.name!r} ({entry.value}, from {entry.distribution}) is built for "
+            f"mtirl plugin API {declared}; this mtirl has {API_VERSION} (while the major is 0 "
+            "each minor version breaks plugins): install a release of the plugin built for "
+            f"{API_VERSION}")
+
+
 def _load_entry(entry: Entry) -> Any:
     """:func:`load` of an entry already looked up."""
     kind, name = entry.kind, entry.name
+    module_name = entry.value.partition(":")[0]
+    _check_api(entry, _declared_api(module_name))
     try:
         obj = _import(entry.value)
     except Exception as exc:  # a plugin's import error is reported, never swallowed

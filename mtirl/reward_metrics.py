@@ -83,7 +83,7 @@ import numpy as np
 import torch
 
 from mtirl.api import Algorithm, Suite, TabularMDP
-from mtirl.evaluation import EvalSetup, task_context
+from mtirl.eval_setup import EvalSetup, task_context
 from mtirl.sinks import Sink
 from mtirl.state import LoopState
 from mtirl.tabular_solvers import greedy, success_from_every_start, value_iteration

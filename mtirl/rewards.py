@@ -30,7 +30,7 @@ from mtirl import registry
 from mtirl.api import Algorithm, Suite
 from mtirl.config import from_dict
 from mtirl.errors import MtirlError, UnknownNameError
-from mtirl.evaluation import task_context
+from mtirl.eval_setup import task_context
 from mtirl.runner import RunConfig, RunSpec, algorithm_context, load_checkpoint
 
 

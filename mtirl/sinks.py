@@ -161,7 +161,7 @@ class RerunSink(Sink):
 
         super().__init__(setup)
         name = "recording.rrd" if setup.segment == 1 else f"recording.{setup.segment}.rrd"
-        from mtirl.evaluation import due
+        from mtirl.eval_setup import due
 
         run = setup.config.get("run", {}) if isinstance(setup.config, Mapping) else {}
         every, total = int(run.get("render_every", 0) or 0), int(run.get("iterations", 0) or 0)

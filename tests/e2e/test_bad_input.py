@@ -126,7 +126,7 @@ def test_report_leaves_out_unreadable_metrics_and_names_a_missing_folder(tmp_pat
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and "left out" in done.stderr
     table = (out / "table.md").read_text()
-    assert "| bc | grid2 | all tasks | greedy, 4 random starts | 1 |" in table
+    assert "| bc | grid2 | 30 | all tasks | greedy, 4 random starts | 1 |" in table
     assert_one_line(cli("report", str(tmp_path / "nowhere")), 2, "does not exist")
 
 

@@ -13,10 +13,9 @@ from dataclasses import dataclass
 
 import torch
 
-from mtirl.plugin import API_VERSION, AdversarialConfig, AdversarialImitation, gail_reward, param
+from mtirl.plugin import AdversarialConfig, AdversarialImitation, gail_reward, param
 
-if API_VERSION.split(".")[0] != "0":
-    raise ImportError(f"mtirl-example needs mtirl plugin API 0.x, found {API_VERSION}")
+MTIRL_API = "0.2"  # the plugin API this module is built for: mtirl's registry refuses it elsewhere
 
 
 @dataclass(frozen=True)

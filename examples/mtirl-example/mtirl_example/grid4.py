@@ -33,6 +33,8 @@ from mtirl.plugin import (
     register_task_envs,
 )
 
+MTIRL_API = "0.2"  # the plugin API this module is built for
+
 N = 9
 BLOCK = [(x, y) for x in (3, 4, 5) for y in (3, 4, 5)]
 GOALS = ((0, 0), (8, 0), (0, 8), (8, 8))
