@@ -202,7 +202,11 @@ def run(
     set_: Annotated[list[str] | None, typer.Option(
         "--set", help="override a config value: key=value (algorithm), run.key=value, "
         "suite.key=value")] = None,
-    out: Annotated[Path, typer.Option(help="output root")] = Path("runs"),
+    out: Annotated[Path, typer.Option(help="output root: the run goes to OUT/<suite>/<name>/seed<N>")]
+    = Path("runs"),
+    name: Annotated[str | None, typer.Option(
+        help="the run's folder name under OUT/<suite>/ (default: the algorithm's name); give runs "
+        "with different --set their own")] = None,
     force: Annotated[bool, typer.Option(help="replace an existing run in the output folder")] = False,
     resume: Annotated[bool, typer.Option(help="continue the run in the output folder from its last "
                                          "checkpoint")] = False,
@@ -213,6 +217,10 @@ def run(
     try:
         _check_out_root(out)
         run_spec = resolve(algo, suite, seed, parse_set_options(set_ or []), iterations)
+        if name is not None:
+            from mtirl.matrix import check_name
+
+            run_spec = run_spec.with_label(check_name(name, "--name"))
         path = run_dir(out, run_spec)
         names = [t.name for t in registry.load_suite(suite)(run_spec.suite_config).spec.tasks]
     except MtirlError as exc:
@@ -595,15 +603,17 @@ def matrix(
 
 @app.command()
 def check(
-    name: Annotated[str, typer.Argument(help="a registered algorithm or suite")],
-    suite: Annotated[str, typer.Option(help="suite to check an algorithm on")] = "grid2",
+    name: Annotated[str, typer.Argument(help="a registered algorithm, suite or sink")],
+    suite: Annotated[str, typer.Option(help="suite to check an algorithm or sink on")] = "grid2",
 ) -> None:
     """Run the conformance checks on one plugin and print a readable report."""
-    from mtirl.testing import check_algorithm, check_suite
+    from mtirl.testing import check_algorithm, check_sink, check_suite
 
     try:
         if name in registry.entries("suite"):
             results, what = check_suite(name, raise_on_failure=False), f"suite {name}"
+        elif name in registry.entries("sink") and name not in registry.entries("algorithm"):
+            results, what = check_sink(name, suite=suite, raise_on_failure=False), f"sink {name}"
         else:
             registry.load_algorithm(name)  # unknown names get suggestions
             results = check_algorithm(name, suite=suite, raise_on_failure=False)

@@ -427,8 +427,19 @@ def _definition(tree: ast.Module | None, name: str) -> ast.ClassDef | ast.Functi
 
 
 def _first_line(doc: str | None) -> str:
-    lines = (doc or "").strip().splitlines()
-    return lines[0] if lines else ""
+    """A docstring's first sentence (which may run over several lines; its first paragraph if
+    no sentence ends there): the one-line description `mtirl list` shows."""
+    paragraph = []
+    for line in (doc or "").strip().splitlines():
+        if not line.strip():
+            break
+        paragraph.append(line.strip())
+    text, depth = " ".join(paragraph), 0
+    for i, ch in enumerate(text):
+        depth += (ch in "([{") - (ch in ")]}")
+        if ch == "." and depth <= 0 and (i + 1 == len(text) or text[i + 1] == " "):
+            return text[:i + 1]
+    return text
 
 
 @functools.cache

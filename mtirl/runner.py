@@ -164,8 +164,9 @@ def prepare_dir(path: Path, run_spec: RunSpec, *, force: bool) -> None:
         return
     if (path / "config.json").exists():
         if stored_config(path) != run_spec.resolved():
-            raise RunDirError(f"{path} holds a run with a different config; choose another --out "
-                              "or pass --force to replace it")
+            raise RunDirError(f"{path} holds a run with a different config; name this one's "
+                              "folder with --name, choose another --out, or pass --force to "
+                              "replace it")
         raise RunDirError(f"{path} already holds this run; pass --force to run it again")
     found = run_files(path)
     if found:
@@ -516,7 +517,11 @@ class Training:
                 row: dict[str, Any] = {"iteration": it, "env_steps": state.env_steps} | train
                 row |= self._train_success(batch)
                 for evaluator in self.evaluators:
-                    row |= evaluator.on_iteration(state, algo, self.sink)
+                    out = evaluator.on_iteration(state, algo, self.sink)
+                    row |= out
+                    # any evaluator's eval/<task>/<measure> joins summary.json's "final", latest
+                    # value kept (a plugin's too, with nothing to write for it)
+                    state.final_eval |= {k: v for k, v in out.items() if k.startswith("eval/")}
                 self.sink.metrics(it, row)
                 phases = {"collect": t1 - tw, "update": t2 - t1 + (tw - t0),
                           "evaluate_and_record": time.perf_counter() - t2}

@@ -8,6 +8,9 @@
     def test_my_algorithm():
         check_algorithm(MyAlgorithm)      # on grid2 by default; suite=MySuite to choose
 
+    def test_my_sink():
+        check_sink("my-sink")             # a registered sink name: it also runs in real runs
+
 Each function returns the list of :class:`Check` results when every check passes.
 """
 
@@ -268,7 +271,66 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
 
     checks.run("the tabular true rewards name their tasks (reward measures and controls)",
                true_rewards)
+
+    def table_is_the_env() -> str:
+        table = s.tabular()
+        if table is None:
+            return "no tabular MDP"
+        return check_tabular_dynamics(s, table, envs_per_task=max(envs_per_task, 16), seed=seed)
+
+    checks.run("tabular() agrees with the environment on sampled transitions", table_is_the_env)
     return checks.finish(raise_on_failure)
+
+
+def check_tabular_dynamics(suite: Suite, table: Any = None, *, envs_per_task: int = 16,
+                           seed: int = 0) -> str:
+    """Step the suite's vector environment with uniformly random actions from its random
+    starts for a whole horizon and compare every step with the table: its start state is one
+    the task can start in, the successor is ``next_state`` (the absorbing state when the step
+    terminates the episode), the reward ``reward`` and ``info["success"]`` ``success``. Raises
+    ``AssertionError`` at the first disagreement; returns what was compared."""
+    table = suite.tabular() if table is None else table
+    spec = suite.spec
+    _require(spec.discrete, "a tabular suite needs discrete actions")
+    env = suite.make_env(envs_per_task, seed)
+    rng = np.random.default_rng(seed)
+    absorbing = table.n_states - 1
+    compared = 0
+    try:
+        task = np.asarray(env.task_ids)
+        obs, _ = env.reset(seed=seed)
+        state = table.index(np.asarray(obs).reshape(len(task), -1))
+        _require(bool((table.start[task, state] > 0).all()),
+                 "an environment start is a state the table gives no start probability")
+        running = np.ones(len(task), dtype=bool)
+        for _ in range(spec.horizon):
+            actions = rng.integers(spec.action_dim, size=len(task))
+            nxt, reward, term, trunc, info = env.step(actions)
+            live = np.flatnonzero(running)
+            term, trunc = np.asarray(term, dtype=bool), np.asarray(trunc, dtype=bool)
+            succ = np.asarray(info["success"], dtype=bool)
+            to = np.full(len(task), absorbing)
+            keep = live[~term[live]]
+            to[keep] = table.index(np.asarray(nxt).reshape(len(task), -1)[keep])
+            k, st, a = task[live], state[live], actions[live]
+            bad = np.flatnonzero(table.next_state[k, st, a] != to[live])
+            if len(bad):
+                i = bad[0]
+                raise AssertionError(f"task {k[i]}: state {st[i]}, action {a[i]} leads to state "
+                                     f"{to[live][i]} in the environment and to "
+                                     f"{table.next_state[k[i], st[i], a[i]]} in the table")
+            _require(np.allclose(table.reward[k, st, a], np.asarray(reward)[live]),
+                     "a step's reward differs between the table and the environment")
+            _require(bool((table.success[k, st, a] == succ[live]).all()),
+                     "a step's success differs between the table and the environment")
+            compared += len(live)
+            state = to
+            running &= ~(term | trunc)
+            if not running.any():
+                break
+    finally:
+        env.close()
+    return f"{compared} transitions of {spec.n_tasks * envs_per_task} random episodes"
 
 
 TRUE_REWARD_MARGIN = 0.3
@@ -420,6 +482,75 @@ def check_algorithm(algorithm: type[Algorithm] | str, *, suite: type[Suite] | st
 
     checks.run("state_dict survives torch.save/torch.load(weights_only=True) and continues "
                "identically", round_trip)
+    return checks.finish(raise_on_failure)
+
+
+def check_sink(sink: Any, *, suite: str = "grid2", raise_on_failure: bool = True) -> list[Check]:
+    """A sink takes every call a run makes (each media kind, metrics, timing, close) and, when it
+    is a registered name, rides a real run that is stopped and resumed (built again with
+    ``resumed=True``) without changing the run: its ``metrics.jsonl`` equals, byte for byte,
+    that of the same run left alone without the sink."""
+    import tempfile
+    from pathlib import Path
+
+    from mtirl.runner import Interrupted, execute, resolve, run_dir
+    from mtirl.sinks import Sink, SinkSetup
+
+    cls = _resolve("sink", sink)
+    checks = _Checks(f"sink {sink if isinstance(sink, str) else getattr(cls, '__name__', cls)}")
+    suite_obj = _resolve("suite", suite)
+    suite_obj = suite_obj(suite_obj.Config())
+    spec, scene = suite_obj.spec, suite_obj.scene()
+
+    def every_call() -> str:
+        _require(isinstance(cls, type) and issubclass(cls, Sink), "not a subclass of mtirl.plugin.Sink")
+        with tempfile.TemporaryDirectory() as tmp:
+            for resumed in (False, True):
+                setup = SinkSetup(run_dir=Path(tmp), spec=spec, scene=scene, has_values=True,
+                                  has_frames=True, run_name=f"check on {spec.name}", config={},
+                                  resumed=resumed, segment=1 + resumed, recording_id="check")
+                s = cls(setup)
+                n, t = 2 * spec.n_tasks, spec.horizon
+                for it in range(2):
+                    s.rollouts(it, np.repeat(np.arange(spec.n_tasks), 2), np.zeros((t + 1, n, 2)),
+                               np.full(n, t), np.zeros(n, dtype=bool))
+                    s.value_maps(it, {task.name: np.zeros(16) for task in spec.tasks},
+                                 np.ones((4, 4), dtype=bool))
+                    s.frames(it, spec.tasks[0].name, np.zeros((2, 8, 8, 3), dtype=np.uint8))
+                    s.metrics(it, {"iteration": it, "env_steps": 10 * it, "disc/loss": 0.5})
+                    s.timing(it, {"wall_time": 0.1 * it, "collect_s": 0.05})
+                s.close()
+        return "rollouts, value maps, frames, metrics, timing and close, fresh and resumed"
+
+    checks.run("takes every call a run makes", every_call)
+
+    def in_a_run() -> str:
+        if not isinstance(sink, str):
+            return "skipped: give the registered name to run it in a real run"
+        sets = {"run.envs_per_task": "4", "run.eval_trials": "4", "run.eval_all_starts": "false",
+                "run.eval_every": "1", "run.checkpoint_every": "1"}
+        with tempfile.TemporaryDirectory() as tmp:
+            alone = resolve("sgail", suite, 0, sets | {"run.sinks": ""}, iterations=3)
+            with_sink = resolve("sgail", suite, 0, sets | {"run.sinks": sink}, iterations=3)
+            execute(alone, Path(tmp) / "alone")
+
+            def stop_at_1(it: int, row: Any) -> None:
+                if it == 1:
+                    raise KeyboardInterrupt  # as Ctrl-C: after the checkpoint of iteration 1
+
+            try:
+                execute(with_sink, Path(tmp) / "sink", progress=stop_at_1)
+                raise AssertionError("the run was not stopped")
+            except Interrupted:
+                pass
+            execute(with_sink, Path(tmp) / "sink", resume=True)
+            a = (run_dir(Path(tmp) / "alone", alone) / "metrics.jsonl").read_bytes()
+            b = (run_dir(Path(tmp) / "sink", with_sink) / "metrics.jsonl").read_bytes()
+            _require(a == b, "metrics.jsonl of the run with the sink, stopped and resumed, "
+                     "differs from the run without it")
+        return f"sgail on {suite}: 3 iterations, stopped after 1 and resumed; metrics unchanged"
+
+    checks.run("rides a real run through a stop and a resume without changing it", in_a_run)
     return checks.finish(raise_on_failure)
 
 

@@ -37,8 +37,9 @@ class AIRLConfig(AdversarialConfig):
     beta_end: float | None = param(None, "beta at the last iteration (none = constant)",
                                    ge=0.0, le=1.0)
     reward_form: Literal["state_action", "shaped"] = param(
-        "state_action", "f(s, a, c) (state_action, the paper's) or the disentangled "
-        "g(s, c) + gamma h(s', c) - h(s, c) of Fu et al. 2018 (shaped; the recovered reward is g)")
+        "state_action", "each task's model's f(s, a) (state_action, the paper's) or the "
+        "disentangled g(s) + gamma h(s') - h(s) of Fu et al. 2018 (shaped; the recovered reward "
+        "is g); one model per task, so nothing sees c")
 
 
 @dataclass(frozen=True)

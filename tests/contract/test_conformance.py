@@ -100,3 +100,20 @@ def test_unfrozen_config_is_reported():
     results = check_algorithm(NotFrozen, raise_on_failure=False)
     assert not results[0].ok and "Config must be frozen" in results[0].detail
     assert gym.spaces.Discrete(4).contains(0)
+
+
+class MirroredTable(Grid2):
+    """Broken on purpose: its table swaps the effects of actions 0 and 1 (the env does not)."""
+
+    def tabular(self):
+        table = super().tabular()
+        nxt = table.next_state.copy()
+        nxt[:, :, [0, 1]] = nxt[:, :, [1, 0]]
+        return dataclasses.replace(table, next_state=nxt)
+
+
+def test_a_table_that_disagrees_with_the_environment_fails():
+    results = {c.name: c for c in check_suite(MirroredTable, raise_on_failure=False)}
+    check = results["tabular() agrees with the environment on sampled transitions"]
+    assert not check.ok and "in the environment and to" in check.detail, check.detail
+    assert results["builds from its default Config and has a SuiteSpec"].ok

@@ -294,3 +294,22 @@ def test_a_killed_segment_gets_its_end_back_on_resume(tmp_path, monkeypatch):
         done = subprocess.run([*_rerun(), "rrd", "verify", str(seg)], capture_output=True,
                               text=True, timeout=120)
         assert done.returncode == 0, done.stderr
+
+
+def test_name_gives_a_variant_its_own_folder(tmp_path):
+    """A run with other --set values is refused in the plain run's folder (with --name named as
+    the way out) and lands beside it under --name; a name must be one safe folder name."""
+    base = ["run", "--algo", "sgail", "--suite", "grid2", "--iterations", "1", "--out",
+            str(tmp_path), *FAST]
+    assert runner.invoke(app, base).exit_code == 0
+    before = snapshot(tmp_path / RUN)
+    refused = runner.invoke(app, [*base, "--set", "beta=0"])
+    assert refused.exit_code == 2 and "--name" in refused.output, refused.output
+    named = runner.invoke(app, [*base, "--set", "beta=0", "--name", "sgail-beta0"])
+    assert named.exit_code == 0, named.output
+    config = json.loads((tmp_path / "grid2/sgail-beta0/seed0/config.json").read_text())
+    assert config["label"] == "sgail-beta0" and config["algo"] == "sgail"
+    assert snapshot(tmp_path / RUN) == before
+    bad = runner.invoke(app, [*base, "--name", "../escaped"])
+    assert bad.exit_code == 2 and "safe folder name" in bad.output
+    assert not (tmp_path.parent / "escaped").exists()

@@ -123,3 +123,85 @@ def test_a_suite_without_positions_trains_evaluates_and_records(plugins, tmp_pat
     easy = execute(resolve("sgail", "grid2-noscene", 0, TINY | {"run.success_bar": "0"},
                            iterations=1), tmp_path / "easy")
     assert easy["final_at_bar"] is True
+
+
+BAD_SINKS = '''
+from mtirl.plugin import Sink
+
+
+class NoFrames(Sink):
+    def frames(self, step, task, frames):
+        raise ValueError("frames are not for me")
+
+
+class NoResume(Sink):
+    def __init__(self, setup):
+        super().__init__(setup)
+        if setup.resumed:
+            raise RuntimeError("cannot append")
+'''
+
+
+def test_check_sink_passes_the_built_ins_and_fails_a_broken_sink(monkeypatch, tmp_path):
+    from mtirl.testing import check_sink
+
+    assert all(c.ok for c in check_sink("jsonl"))
+    (tmp_path / "bad_sinks_mod.py").write_text(BAD_SINKS)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = registry._entry_points
+    extra = [md.EntryPoint("no-resume", "bad_sinks_mod:NoResume", "mtirl.sinks")]
+    monkeypatch.setattr(registry, "_entry_points",
+                        lambda group: real(group) + (extra if group == "mtirl.sinks" else []))
+    import bad_sinks_mod
+
+    try:
+        frames = check_sink(bad_sinks_mod.NoFrames, raise_on_failure=False)
+        assert not frames[0].ok and "frames are not for me" in frames[0].detail
+        resume = check_sink("no-resume", raise_on_failure=False)
+        assert not all(c.ok for c in resume)
+        assert any("cannot append" in c.detail for c in resume if not c.ok)
+    finally:
+        sys.modules.pop("bad_sinks_mod", None)
+
+
+MEASURE_MODULE = '''
+from mtirl_tasks.grid2 import Grid2
+
+
+class Count:
+    def __init__(self, setup):
+        self.setup = setup
+
+    def on_iteration(self, state, algo, sink):
+        if not self.setup.due(2, state.iteration):
+            return {}
+        return {f"eval/{t.name}/my_count": float(state.iteration + t.index)
+                for t in self.setup.suite.spec.tasks} | {"mine/other": 1.0}
+
+
+class Grid2Measured(Grid2):
+    """grid2 with an evaluator of its own."""
+
+    def evaluators(self, setup):
+        return [Count(setup)]
+'''
+
+
+def test_a_plugin_evaluators_task_metrics_join_the_summary(monkeypatch, tmp_path):
+    (tmp_path / "measured_mod.py").write_text(MEASURE_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = registry._entry_points
+    extra = [md.EntryPoint("grid2-measured", "measured_mod:Grid2Measured", "mtirl.suites")]
+    monkeypatch.setattr(registry, "_entry_points",
+                        lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+    try:
+        spec = resolve("sgail", "grid2-measured", 0, TINY | {"run.sinks": ""}, iterations=4)
+        summary = execute(spec, tmp_path / "out")
+    finally:
+        sys.modules.pop("measured_mod", None)
+    assert summary["final"]["bottom_left"]["my_count"] == 3.0  # the last iteration, 3, is due
+    assert summary["final"]["top_right"]["my_count"] == 4.0
+    assert "success" in summary["final"]["top_right"]  # the built-ins' stay
+    assert "other" not in summary["final"]["top_right"]  # not an eval/<task>/ key
+    written = json.loads((tmp_path / "out/grid2-measured/sgail/seed0/summary.json").read_text())
+    assert written["final"] == summary["final"]
