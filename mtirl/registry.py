@@ -256,6 +256,10 @@ _API_BASES = {("mtirl.api", "Suite"), ("mtirl.api", "Algorithm")}
 ``Config``."""
 
 
+_TORCH_FREE_CONFIG = ("AdversarialConfig", "GeneratorConfig")
+"""Configs :mod:`mtirl.plugin` re-exports from the torch-free :mod:`mtirl.plugin_config`."""
+
+
 def _static_described(entry: Entry) -> Described | None:
     """:func:`describe` from the module's source, or None where the source does not settle it."""
     module_name, _, attr = entry.value.partition(":")
@@ -282,6 +286,8 @@ def _static_described(entry: Entry) -> Described | None:
             or bound.get(config_node.id, 0) != 1:
         return None  # defined here (beside the networks), or bound more than once
     source, original = imported[config_node.id]
+    if source == "mtirl.plugin" and original in _TORCH_FREE_CONFIG:
+        source = "mtirl.plugin_config"  # the same class, without mtirl.plugin's torch
     try:
         config = getattr(importlib.import_module(source), original)
         defaults = {key: ast.literal_eval(values[key]) if key in values else {}

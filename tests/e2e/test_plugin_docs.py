@@ -113,3 +113,18 @@ def test_a_config_module_on_the_torch_free_api_imports_no_torch(tmp_path):
     done = subprocess.run([sys.executable, "-c", "import sys, cfg; print('torch' in sys.modules)"],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert done.returncode == 0 and done.stdout.strip() == "False", done.stderr
+
+
+def test_describing_the_recipe_imports_no_torch(tmp_path):
+    """Its Config is the public AdversarialConfig: describe reads it from the torch-free
+    mtirl.plugin_config, without importing the plugin (2.8 s with torch, a fraction without)."""
+    import os
+
+    eps = "[mtirl.algorithms]\nshaped-airl = my_pkg.shaped_airl:ShapedAIRL\n"
+    path = [PKG, installed(tmp_path / "site", "my_pkg", eps)]
+    code = ("import sys; from mtirl import registry; d = registry.describe('algorithm', "
+            "'shaped-airl'); print('torch' in sys.modules, d.imported, d.config.__name__)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": ":".join(map(str, path))})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "False", "AdversarialConfig"]
