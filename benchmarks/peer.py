@@ -166,9 +166,15 @@ def table(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str], 
             steps, _ = _median(rs, key, "env_steps")
             held_n = sum(1 for r in rs if r.get(key))
             label = f"{side} {algo}" + (f" ({what})" if side == "mtirl" else "")
+            # a run that never held the bar counts at its whole budget's time (a lower bound on
+            # its true time to the bar): the median over every run, censored ones included
+            censored = [(r[key] or {}).get("wall_time") if r.get(key) else r["wall_time"]
+                        for r in rs]
             medians[label] = {"wall": wall, "train_wall": train, "steps": steps,
-                              "held": f"{held_n}/{len(rs)}",
-                              "budget_wall": statistics.median(r["wall_time"] for r in rs)}
+                              "held": f"{held_n}/{len(rs)}", "held_runs": held_n, "runs": len(rs),
+                              "budget_wall": statistics.median(r["wall_time"] for r in rs),
+                              "wall_censored": statistics.median(censored) if held_n and
+                              None not in censored else None}
             trains = "both tasks at once" if side == "mtirl" else "this task only"
             wall_txt = (f"{wall:.1f} ({wall_rng})" if wall is not None else f"not held in {wall_rng}"
                         ) if side == "mtirl" else "-"
@@ -196,14 +202,23 @@ def section(case: dict[str, Any], runs: list[dict[str, Any]]) -> tuple[list[str]
         lines += ["", "Ratio, S-GAIL holding the bar on both tasks / the peer's AIRL holding it "
                   f"on this one task: {ratio:.3f} (medians, this run; mtirl's evaluation "
                   "included, the peer's not)."]
-    elif ours.get("wall"):
+    elif ours.get("wall") and peer.get("budget_wall"):
         ratio = ours["wall"] / peer["budget_wall"]
         lines += ["", f"The peer's AIRL did not hold the bar in every run within "
                   f"{case['budget']:,} steps; S-GAIL's median time on both tasks over the "
                   f"peer's median training time for the whole budget: {ratio:.3f} (an upper "
                   "bound on the true ratio)."]
-    held_all = {k: v for k, v in medians.items()
-                if k.startswith("imitation") and v["wall"] is not None}
+    # the best peer: the fastest median to the held bar; a peer that held it in only some runs
+    # competes with its unheld runs counted at their budget time (said in its name)
+    held_all = {}
+    for k, v in medians.items():
+        if not k.startswith("imitation"):
+            continue
+        if v["wall"] is not None:
+            held_all[k] = {"wall": v["wall"]}
+        elif v.get("wall_censored") is not None:
+            held_all[f"{k}, {v['runs'] - v['held_runs']}/{v['runs']} runs at their budget time"] = \
+                {"wall": v["wall_censored"]}
     best = min(held_all, key=lambda k: held_all[k]["wall"]) if held_all else None
     ratios: dict[str, float | None] = {}
     for label in sorted({r["algo"] for r in runs if r["side"] == "mtirl"
@@ -277,12 +292,21 @@ def main() -> None:
                 if suite_name == case["suite"]:
                     for seed in parse_seeds(seeds):
                         runs.append(peer_run(case, algo, seed, demos, tmp))
+                        write(partial(result, case, command, runs), args.out)  # a crash loses nothing
             for variant in args.mtirl or MTIRL_DEFAULT:
                 for seed in parse_seeds(args.seeds):
                     runs.append(mtirl_run(case, variant, seed, tmp))
+                    write(partial(result, case, command, runs), args.out)
             result["cases"].append({**case, "command": command, "commit": _commit(), "runs": runs})
             write(result, args.out)
     write(result, args.out)
+
+
+def partial(result: dict[str, Any], case: dict[str, Any], command: str,
+            runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """`result` with the case so far (its runs up to now) as its last case."""
+    return {**result, "cases": [*result["cases"], {**case, "command": command,
+                                                    "commit": _commit(), "runs": list(runs)}]}
 
 
 def write(result: dict[str, Any], out: Path) -> None:
