@@ -167,9 +167,17 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
                                        unit_range="success" in q)
                                for q, paths in measures.items()], name="reward recovery"))
     if has_values:
-        tabs.append(rrb.Horizontal(*[
-            rrb.Spatial2DView(origin=f"/value/{n}", name=f"V(s, c={n})") for n in names],
-            name="V(s, c)"))
+        values = rrb.Horizontal(*[
+            rrb.Spatial2DView(origin=f"/value/{n}", name=f"V(s, c={n})") for n in names])
+        if len(names) > 1:
+            differences = rrb.Horizontal(*[
+                rrb.Spatial2DView(origin=f"/value_difference/{n}", name=f"V(s, c={n}) - mean")
+                for n in names])
+            tabs.append(rrb.Vertical(values, differences, rrb.TextDocumentView(
+                origin="/value_note", name="about these maps"), row_shares=[3.0, 3.0, 1.0],
+                name="V(s, c)"))
+        else:
+            tabs.append(rrb.Vertical(values, name="V(s, c)"))
     if episodes:
         tabs.append(rrb.Grid(*[
             rrb.Spatial2DView(origin=f"/render/{task}/iteration_{it}", name=f"{task}, iteration {it}")
@@ -244,6 +252,7 @@ class Recorder:
             if has_frames else []
         self._iteration = 0
         self._started = False
+        self._value_note = False
         self.rec.send_recording_name(run_name)
         self.rec.log("run", rr.TextDocument(run_name), static=True)
         if has_values:
@@ -267,11 +276,7 @@ class Recorder:
             self.rec.log(f"{base}/arena", rr.Boxes2D(mins=[(x0, -y1)], sizes=[(x1 - x0, y1 - y0)],
                                                      colors=[(120, 120, 120, 255)]), static=True)
             if len(scene.obstacles):
-                mins = np.stack([scene.obstacles[:, 0],
-                                 -(scene.obstacles[:, 1] + scene.obstacles[:, 3])], -1)
-                self.rec.log(f"{base}/obstacles", rr.Boxes2D(
-                    mins=mins, sizes=scene.obstacles[:, 2:],
-                    colors=[(70, 70, 90, 255)]), static=True)
+                self.rec.log(f"{base}/obstacles", filled_boxes(scene.obstacles, WALL), static=True)
             # this view's own goal in its colour; the other tasks' goals grey (no labels: the
             # view's name says the task, and labels would cover the paths)
             self.rec.log(f"{base}/targets", rr.Points2D(
@@ -338,6 +343,12 @@ class Recorder:
                          rr.LineStrips2D(strips, colors=colors, radii=radii))
             self.rec.log(f"rollouts/{task.name}/starts",
                          rr.Points2D([positions[0, i] for i in idx], colors=colors, radii=2 * width))
+            # where each failed episode ended: a dark ring in the task's colour, so a failure
+            # that never left the start cluster still shows
+            failed = [i for i in idx if not success[i]]
+            self.rec.log(f"rollouts/{task.name}/failed_ends", rr.Points2D(
+                [positions[lengths[i], i] for i in failed], radii=3 * width,
+                colors=[_rgba(tuple(int(0.55 * c) for c in task.color))] * len(failed)))
 
     def frames(self, name: str, frames: np.ndarray, *, jpeg_quality: int = 85) -> None:
         """An episode (uint8 [F, H, W, 3]) under ``render/<name>/iteration_<k>``, frame i at
@@ -360,6 +371,17 @@ class Recorder:
         for name, grid in grids.items():
             self.rec.log(f"value/{name}", rr.Image(value_image(
                 grid, mask, lo, hi, f"V(s, c={name}), iteration {self._iteration}")))
+        if not self._value_note:
+            self._value_note = True
+            self.rec.log("value_note", rr.TextDocument(VALUE_NOTE), static=True)
+        if len(grids) > 1:  # where the tasks' maps differ: each minus the tasks' mean
+            mean = np.mean(list(grids.values()), axis=0)
+            spread = max(float(np.abs(g - mean)[mask].max()) for g in grids.values()) or 1.0
+            for name, grid in grids.items():
+                self.rec.log(f"value_difference/{name}", rr.Image(value_image(
+                    grid - mean, mask, -spread, spread,
+                    f"V(s, c={name}) - mean over tasks, iteration {self._iteration}",
+                    cmap="RdBu_r")))
 
     def text(self, message: str) -> None:
         self.rec.log("log", rr.TextLog(message))
@@ -368,6 +390,31 @@ class Recorder:
         self.start()
         self.rec.flush()
         self.rec.disconnect()
+
+
+VALUE_NOTE = (
+    "V(s, c) is regressed on the discounted returns of the states that the generator's episodes "
+    "of task c visited (with generator.init=bc, in its first update also the demonstrations' "
+    "states); everywhere "
+    "else on the map, cells no episode of that task reached, the value is the network's "
+    "extrapolation. Top row: each task's map on one scale shared by the tasks. Bottom row: each "
+    "task's map minus the mean over the tasks, on one symmetric scale (red above the mean, blue "
+    "below): where the task variable changes the value.")
+"""The V(s, c) tab's note: which states the value network has seen."""
+
+WALL = (70, 70, 90, 255)
+"""Colour of a scene's obstacles (walls, puddles), drawn filled."""
+
+
+def filled_boxes(obstacles: np.ndarray, color: Sequence[int]) -> rr.Boxes2D:
+    """Obstacle boxes (x_min, y_min, width, height) [M, 4] drawn filled: the viewer draws a 2-D
+    box as its outline, so each is drawn inset by a quarter of its shorter side with an outline
+    half that side wide, which covers the box exactly."""
+    obstacles = np.asarray(obstacles, dtype=np.float64)
+    r = np.minimum(obstacles[:, 2], obstacles[:, 3]) / 4
+    mins = np.stack([obstacles[:, 0] + r, -(obstacles[:, 1] + obstacles[:, 3]) + r], -1)
+    sizes = obstacles[:, 2:] - 2 * r[:, None]
+    return rr.Boxes2D(mins=mins, sizes=sizes, radii=r, colors=[tuple(color)] * len(obstacles))
 
 
 def _pale(color: Sequence[int], amount: float = 0.65) -> tuple[int, int, int]:
@@ -385,8 +432,9 @@ def _plotting() -> tuple[Any, Any, Any]:
     return matplotlib, FigureCanvasAgg, Figure
 
 
-def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str) -> np.ndarray:
-    """uint8 RGB [H, W, 3]: `grid` [h, w] in viridis on [lo, hi], masked cells grey, with a
+def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str,
+                cmap: str = "viridis") -> np.ndarray:
+    """uint8 RGB [H, W, 3]: `grid` [h, w] in `cmap` on [lo, hi], masked cells grey, with a
     labelled colour bar and `title` (drawn by matplotlib, off screen)."""
     matplotlib, FigureCanvasAgg, Figure = _plotting()
 
@@ -394,8 +442,8 @@ def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title:
     fig = Figure(figsize=(3.6 * max(w / h, 0.6) + 0.9, 3.6), dpi=100)
     FigureCanvasAgg(fig)
     ax = fig.add_axes((0.04, 0.04, 0.72, 0.84))
-    cmap = matplotlib.colormaps["viridis"].with_extremes(bad=(0.55, 0.55, 0.58))
-    im = ax.imshow(np.ma.masked_where(~mask, grid), cmap=cmap, vmin=lo,
+    colours = matplotlib.colormaps[cmap].with_extremes(bad=(0.55, 0.55, 0.58))
+    im = ax.imshow(np.ma.masked_where(~mask, grid), cmap=colours, vmin=lo,
                    vmax=hi if hi > lo else lo + 1e-6, interpolation="nearest")
     ax.set_xticks([])
     ax.set_yticks([])

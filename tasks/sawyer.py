@@ -140,7 +140,7 @@ MT10_ENVS = (
     ("window-open-v3", _FIXED3, "object", "SawyerWindowOpenV3Policy"),
     ("window-close-v3", _FIXED3, "object", "SawyerWindowCloseV3Policy"),
 )
-_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+_PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (0, 95, 95), (148, 103, 189),
             (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 
 
@@ -156,11 +156,15 @@ SUITE_TASKS = {
     "mw-mt10": mt10_tasks,
 }
 TASK_SPECS = {
-    "mw-reach2": (TaskSpec("left", 0, (230, 51, 51)), TaskSpec("right", 1, (51, 102, 230))),
-    "mw-push2": (TaskSpec("left", 0, (230, 51, 51)), TaskSpec("right", 1, (51, 102, 230))),
+    # not red: the Sawyer arm is red in the rendered frames
+    "mw-reach2": (TaskSpec("left", 0, (0, 158, 115)), TaskSpec("right", 1, (51, 102, 230))),
+    "mw-push2": (TaskSpec("left", 0, (0, 158, 115)), TaskSpec("right", 1, (51, 102, 230))),
     "mw-mt10": tuple(TaskSpec(name.removesuffix("-v3").replace("-", "_"), i, _PALETTE[i])
                      for i, (name, *_) in enumerate(MT10_ENVS)),
 }
+
+GOAL_MARKED = {"mw-reach2": 0.05, "mw-push2": 0.05}
+"""Suites whose rendered goal is drawn as a translucent ball of the success radius (metres)."""
 
 
 _COMPILED: dict[str, mujoco.MjModel] = {}
@@ -238,7 +242,13 @@ class SawyerTaskEnv(gym.Env):
         self.env.max_path_length = self.horizon + 1  # this wrapper truncates, never Meta-World
         model = self.env.model
         if "goal" in [model.site(i).name for i in range(model.nsite)]:  # not every scene has one
-            model.site_rgba[model.site("goal").id] = (*np.asarray(colour, dtype=np.float64) / 255, 1.0)
+            goal = model.site("goal").id
+            model.site_rgba[goal] = (*np.asarray(colour, dtype=np.float64) / 255, 1.0)
+            if render_mode == "rgb_array" and suite in GOAL_MARKED:
+                # drawn only (sites have no contacts): a translucent ball of the success radius,
+                # visible in a small frame, with the hand or the puck showing through it
+                model.site_size[goal, 0] = GOAL_MARKED[suite]
+                model.site_rgba[goal, 3] = 0.45
         self.env.model.vis.quality.offsamples = 0  # no multisampling: software OpenGL is slow
         self._hand0 = np.asarray(self.env.hand_init_pos, dtype=np.float64).copy()
         self._vec0 = np.asarray(self.spec_task.rand_vec, dtype=np.float64)

@@ -115,6 +115,55 @@ def test_value_maps_carry_their_colour_scale(grid_and_reacher):
     assert not any(e.startswith("/value/top_right/range") for e in found)
 
 
+def test_walls_are_filled_and_failures_marked_where_they_ended(grid_and_reacher):
+    """The viewer draws a 2-D box as its outline: each obstacle is drawn inset by a quarter of its
+    shorter side with an outline half that side wide, which covers it exactly."""
+    from mtirl_tasks.grid2 import Grid2
+
+    scene = Grid2().scene()
+    path = grid_and_reacher / "grid2" / "sgail" / "seed0" / "recording.rrd"
+    found = chunks(path)
+    batches = found["/rollouts/top_right/scene/obstacles"]
+    half = np.array(column(batches, "Boxes2D:half_sizes")[0])  # the one static row
+    centres = np.array(column(batches, "Boxes2D:centers")[0])
+    radii = np.array(column(batches, "Boxes2D:radii")[0])
+    assert len(radii) == len(scene.obstacles) > 0
+    outer = np.concatenate([centres - half - radii[:, None], centres + half + radii[:, None]], 1)
+    want = np.stack([scene.obstacles[:, 0], -(scene.obstacles[:, 1] + scene.obstacles[:, 3]),
+                     scene.obstacles[:, 0] + scene.obstacles[:, 2], -scene.obstacles[:, 1]], 1)
+    np.testing.assert_allclose(outer, want, atol=1e-6)  # the outline covers the whole box
+    np.testing.assert_allclose(half.min(1), radii, atol=1e-6)  # and leaves no hole inside
+    # every failed greedy episode gets a marker at its last position (4 iterations: some fail)
+    ends = [e for e in found if e.endswith("/failed_ends")]
+    assert sorted(ends) == ["/rollouts/bottom_left/failed_ends", "/rollouts/top_right/failed_ends"]
+
+
+def test_value_maps_show_where_the_tasks_differ_and_what_v_has_seen(grid_and_reacher):
+    path = grid_and_reacher / "grid2" / "sgail" / "seed0" / "recording.rrd"
+    found = chunks(path)
+    for task in ("bottom_left", "top_right"):
+        assert column(found[f"/value_difference/{task}"], "Image:format")
+    note = column(found["/value_note"], "TextDocument:text")
+    assert note and "visited" in note[0][0] and "extrapolation" in note[0][0]
+    views = {v["name"]: v for v in read_layout(path)}
+    assert views["V(s, c=top_right) - mean"]["origin"] == "/value_difference/top_right"
+    assert views["about these maps"]["origin"] == "/value_note"
+
+
+def test_no_view_of_a_blueprint_is_empty(grid_and_reacher):
+    """Every view of the layout shows something the recording holds: its origin, or each of
+    its contents, is an entity (or the parent of one) that was logged."""
+    for suite in ("grid2", "reacher2"):
+        path = grid_and_reacher / suite / "sgail" / "seed0" / "recording.rrd"
+        logged = set(chunks(path))
+        for view in read_layout(path):
+            wanted = [c.removeprefix("+ ") for c in view["contents"] if c.startswith("+ ")] \
+                if view["kind"] == "TimeSeries" else [view["origin"]]
+            for w in wanted:
+                w = w.removesuffix("/**")
+                assert any(e == w or e.startswith(w + "/") for e in logged), (suite, view["name"], w)
+
+
 @pytest.fixture(scope="module")
 def small_matrix(tmp_path_factory):
     out = tmp_path_factory.mktemp("matrix")

@@ -213,3 +213,32 @@ def test_position_scale_scales_observed_positions_and_the_expert_reads_them_back
         scaled.close()
     batch = expert_rollouts(MWReach2(SawyerConfig(horizon=100, position_scale=10.0)), 3, seed=1)
     assert batch.success.all()
+
+
+@pytest.mark.parametrize("suite", ["mw-reach2", "mw-push2"])
+def test_a_rendered_goal_is_a_translucent_ball_of_the_success_radius(suite):
+    from mtirl_tasks.sawyer import TASK_SPECS
+
+    for task in (0, 1):
+        env = SawyerTaskEnv(task, suite, render_mode="rgb_array", size=32)
+        plain = SawyerTaskEnv(task, suite)
+        try:
+            model, goal = env.env.model, env.env.model.site("goal").id
+            assert model.site_size[goal, 0] == pytest.approx(0.05)  # the success radius
+            assert 0 < model.site_rgba[goal, 3] < 1
+            np.testing.assert_allclose(model.site_rgba[goal, :3],
+                                       np.array(TASK_SPECS[suite][task].color) / 255)
+            # training environments are not touched (a site has no physics anyway)
+            assert plain.env.model.site_rgba[plain.env.model.site("goal").id, 3] == 1.0
+        finally:
+            env.close()
+            plain.close()
+
+
+def test_task_colours_are_not_the_arms_red():
+    from mtirl_tasks.sawyer import TASK_SPECS
+
+    for suite, tasks in TASK_SPECS.items():
+        for t in tasks:
+            r, g, b = t.color
+            assert not (r > 150 and g < 100 and b < 100), (suite, t.name, t.color)
