@@ -72,10 +72,14 @@ def metric_entity(key: str) -> str:
     return key if key.startswith(("eval/", "train/")) else f"train/{key}"
 
 
-def _series(paths: list[str], name: str, *, unit_range: bool = False) -> rrb.TimeSeriesView:
+def _series(paths: list[str], name: str, *, unit_range: bool = False,
+            legend: bool = True) -> rrb.TimeSeriesView:
+    """A plot of `paths`; `legend` False for the small views, whose lines are the task colours
+    the large success view's legend names (or one line, named by the view's title): a legend
+    covered the start of every curve there."""
     axis = rrb.ScalarAxis(range=(-0.02, 1.02), zoom_lock=False) if unit_range else None
     return rrb.TimeSeriesView(origin="/", contents=[f"+ /{p}" for p in paths], name=name,
-                              axis_y=axis)
+                              axis_y=axis, plot_legend=None if legend else rrb.PlotLegend(visible=False))
 
 
 def _is_reward_measure(quantity: str) -> bool:
@@ -123,10 +127,11 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
             training.append(metric_entity(key))
     success = _series(evals.get("success", [f"eval/{n}/success" for n in names]),
                       "success per task (greedy, 0-1)", unit_range=True)
-    others: list[Any] = [_series(evals[q], q.replace("_", " "), unit_range=True)
+    others: list[Any] = [_series(evals[q], q.replace("_", " "), unit_range=True, legend=False)
                          for q in SUCCESS_KEYS[1:] if q in evals]
-    others += [_series(evals[q], q.replace("_", " ")) for q in RETURN_KEYS if q in evals]
-    others += [_series(paths, q.replace("_", " ")) for q, paths in evals.items()
+    others += [_series(evals[q], q.replace("_", " "), legend=False) for q in RETURN_KEYS
+               if q in evals]
+    others += [_series(paths, q.replace("_", " "), legend=False) for q, paths in evals.items()
                if q not in SUCCESS_KEYS + RETURN_KEYS and not _is_reward_measure(q)]
     top: Any = (rrb.Horizontal(success, rrb.Grid(*others, grid_columns=min(len(others), 3)),
                                column_shares=[2.0, min(len(others), 3)])
@@ -156,7 +161,7 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     if training or train_success:
         views = ([_series(train_success, "success per task (training episodes, 0-1)",
                           unit_range=True)] if train_success else [])
-        views += [_series([p], p.removeprefix("train/")) for p in sorted(training)]
+        views += [_series([p], p.removeprefix("train/"), legend=False) for p in sorted(training)]
         tabs.append(rrb.Grid(*views, name="training"))
     measures: dict[str, list[str]] = {}
     for q, paths in evals.items():
