@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -24,12 +26,31 @@ console = Console()
 err_console = Console(stderr=True)
 
 
+_PROCESS = {"main": False}
+"""Set by :func:`main`: this process is the ``mtirl`` command itself."""
+
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO)
+"""A full disk, a quota, a file-size limit, the recording's writer stuck: write errors after
+which the recording's writer waits for ever."""
+
+
 def _write_failed(exc: OSError, path: Path) -> typer.Exit:
     """One line for a run that could not write its folder (a full disk, a read-only folder):
-    what it keeps; exit code 1."""
+    what it keeps; exit code 1.
+
+    On a full disk the process then ends at once (``os._exit``): the Rerun SDK's writer thread
+    has failed to write, and both its shutdown at the interpreter's exit and the recording's
+    clean-up on garbage collection wait for it for ever. Every file of the run is closed by now
+    (written whole or not at all), so nothing is lost by skipping them."""
     kept = ("keeps its last checkpoint (continue with --resume)"
             if (Path(path) / "checkpoint.pt").exists() else "holds no checkpoint")
-    return _os_error(exc, f"; the run folder {path} {kept}", where=path)
+    out = _os_error(exc, f"; the run folder {path} {kept}", where=path)
+    if exc.errno in _FULL and _PROCESS["main"]:  # (not when the app is invoked in-process)
+        for stream in (sys.stdout, sys.stderr, console.file, err_console.file):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(1)
+    return out
 
 
 def _check_out_root(out: Path) -> None:
@@ -741,6 +762,7 @@ def _given_value(param: Any, argv: list[str]) -> str | None:
 
 
 def main() -> None:
+    _PROCESS["main"] = True
     warnings.formatwarning = _one_line_warning
     try:
         code = app(standalone_mode=False)

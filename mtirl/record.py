@@ -22,6 +22,7 @@ iteration (see :class:`Recorder`).
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -392,10 +393,27 @@ class Recorder:
         self.rec.log("log", rr.TextLog(message))
 
     def close(self) -> None:
+        """Write what is left and end the file; ``OSError`` (EIO) if the SDK's writer does not
+        finish within :data:`FLUSH_TIMEOUT` seconds, which is what it does when its file cannot
+        be written (a file-size limit, a quota: it reports no error, it waits for ever)."""
         self.start()
-        self.rec.flush()
+        try:
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        except Exception as exc:
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            rr.unregister_shutdown()  # its shutdown at exit would wait for the same writer
+            raise OSError(errno.EIO, f"the recording's writer did not finish within "
+                          f"{FLUSH_TIMEOUT:.0f} s (its file could not be written: a full disk, a "
+                          "quota or a file-size limit?)", str(self.path)) from None
         self.rec.disconnect()
+        if self.path.exists() and not has_end(self.path):
+            raise OSError(errno.EIO, "the recording was cut short: its writer could not end the "
+                          "file (a full disk, a quota or a file-size limit?)", str(self.path))
 
+
+FLUSH_TIMEOUT = 30.0
+"""Seconds the recording's last flush may take before the writer is taken to have failed."""
 
 VALUE_NOTE = (
     "V(s, c) is regressed on the discounted returns of the states that the generator's episodes "
@@ -463,14 +481,15 @@ def _scan_rrd(data: bytes) -> tuple[int, bool]:
     end-of-stream message was reached).
 
     The file is a 12-byte header, then messages ``[kind u64, length u64, payload]``; kind 0 ends
-    the stream (a footer may follow). A message running past the end of the file is torn."""
+    the stream, its payload the footer (the file's manifest). A message running past the end of
+    the file is torn; so is an end whose footer is cut short (the stream is then not ended)."""
     import struct
 
     off = 12
     while off + 16 <= len(data):
         kind, length = struct.unpack_from("<QQ", data, off)
         if kind == 0:
-            return off, True
+            return off, off + 16 + length <= len(data)
         if off + 16 + length > len(data):
             break
         off += 16 + length

@@ -510,10 +510,11 @@ class Training:
                 t1 = time.perf_counter()
                 torch.set_num_threads(self.update_threads)
                 with _overflow_is_numerical(it):
-                    train = warm | algo.update(self.demos, batch)
+                    train = algo.update(self.demos, batch)
                 torch.set_num_threads(run.threads)
                 t2 = time.perf_counter()
                 _check_metrics(train, self.run_spec.algo, it)
+                train = warm | train
                 row: dict[str, Any] = {"iteration": it, "env_steps": state.env_steps} | train
                 row |= self._train_success(batch)
                 for evaluator in self.evaluators:

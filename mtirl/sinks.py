@@ -18,6 +18,7 @@ on; naming it in ``run.sinks`` changes nothing.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Mapping, Sequence
@@ -119,15 +120,24 @@ class FanOut(Sink):
 
 
 class JsonLinesWriter:
-    """One JSON object per line, flushed as written, so a killed run keeps every finished row."""
+    """One JSON object per line, written through as it comes (unbuffered), so a killed run keeps
+    every finished row; a row that cannot be written whole (a full disk) is taken back, so the
+    file never ends in half a row it wrote."""
 
     def __init__(self, path: Path, *, append: bool = False) -> None:
         self.path = path
-        self._fh: IO[str] = path.open("a" if append else "w", encoding="utf-8")
+        self._fh: IO[bytes] = path.open("ab" if append else "wb", buffering=0)
 
     def write(self, row: Mapping[str, Any]) -> None:
-        self._fh.write(json.dumps(dict(row), allow_nan=True) + "\n")
-        self._fh.flush()
+        data = memoryview((json.dumps(dict(row), allow_nan=True) + "\n").encode("utf-8"))
+        start = self._fh.tell()
+        try:
+            while data:
+                data = data[self._fh.write(data):]  # a full disk may take part of it first
+        except BaseException:
+            with contextlib.suppress(OSError):
+                self._fh.truncate(start)
+            raise
 
     def close(self) -> None:
         self._fh.close()
@@ -204,5 +214,11 @@ class RerunSink(Sink):
         try:
             check_free_space(self.recorder.path.parent)
         except OSError:
-            return  # flushing now would block for ever: the recording ends at its last flush
+            # Flushing now would block for ever, and so would the SDK's own flush at the
+            # interpreter's exit (its atexit shutdown waits for a writer that cannot write): the
+            # recording ends at its last flush, and the process exits without that shutdown.
+            import rerun as rr
+
+            rr.unregister_shutdown()
+            return
         self.recorder.close()

@@ -31,7 +31,8 @@ def test_failing_cell_is_recorded_and_the_rest_complete_then_rerun_skips(tmp_pat
     assert status == {"grid2/sgail/seed0": "complete", "grid2/sgail/seed1": "complete",
                       "grid2/sgail-diverges/seed0": "failed", "grid2/sgail-diverges/seed1": "failed"}
     err = (tmp_path / "grid2" / "sgail-diverges" / "seed0" / "error.txt").read_text()
-    assert err.startswith("RuntimeError: value cannot be converted") and "Traceback" in err
+    # torch's overflow, reported as the numerical fault it is (with the traceback kept here)
+    assert err.startswith("FloatingPointError: value cannot be converted") and "Traceback" in err
     write_index(tmp_path, cells, results)
     index = json.loads((tmp_path / "matrix.json").read_text())
     assert sorted(e["status"] for e in index) == ["complete", "complete", "failed", "failed"]

@@ -48,7 +48,8 @@ def test_an_exported_dataset_trains_byte_identically_to_its_npz(tmp_path, suite)
     sets = [x for d in demos for x in ("--set", d)]
     done = runner.invoke(app, ["demos", "--suite", suite, *sets, "--export-minari", name])
     assert done.exit_code == 0, done.output
-    npz = done.output.strip().splitlines()[-1].removeprefix("demonstrations: ")
+    npz = [ln for ln in done.output.splitlines() if ln.startswith("demonstrations: ")][-1]
+    npz = npz.removeprefix("demonstrations: ")
     assert name in minari.list_local_datasets()
 
     dataset = minari.load_dataset(name)
