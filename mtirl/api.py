@@ -586,6 +586,10 @@ class Algorithm(abc.ABC):
     requires_tabular: ClassVar[bool] = False
     """True for exact methods that need the suite's finite MDP (``setup.tabular``); the runner
     refuses them on suites without one."""
+    declines_suite_defaults: ClassVar[frozenset[str]] = frozenset()
+    """Keys of a suite's ``algo_defaults`` that do not apply to this algorithm although its config
+    has them (InfoGAIL declines ``generator.init``: a warm start clones the demonstrations
+    under their task's context, and InfoGAIL is given no task labels). ``--set`` still sets them."""
     n_codes: int | None = None
     """Latent-code methods (InfoGAIL) set the number of codes K. Their :meth:`context` draws codes
     for collection, and evaluation runs every code (:meth:`code_context`) on every task and

@@ -130,7 +130,9 @@ def resolve(algo: str, suite: str, seed: int, overrides: Mapping[str, str],
     suite_cls, run_cfg, suite_cfg = resolve_suite(suite, groups["run"], groups["suite"])
     settable = set(field_names(algo_cls.Config))
     # the suite's algorithm defaults apply where this algorithm has the key; --set wins
-    suggested = {k: str(v) for k, v in dict(suite_cls.algo_defaults).items() if k in settable}
+    declined = getattr(algo_cls, "declines_suite_defaults", frozenset())
+    suggested = {k: str(v) for k, v in dict(suite_cls.algo_defaults).items()
+                 if k in settable and k not in declined}
     algo_cfg = build_config(algo_cls.Config, suggested | groups["algo"], what=f"algorithm {algo!r}")
     return RunSpec(algo, suite, seed, run_cfg, algo_cfg, suite_cfg)
 

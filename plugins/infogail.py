@@ -39,6 +39,9 @@ class InfoGAIL(AdversarialImitation):
 
     Config = InfoGAILConfig
     disc_uses_context = False
+    # a suite's warm-start default clones the demonstrations under their task's context; here no
+    # demonstration is labelled (its codes are drawn), so InfoGAIL starts cold unless told
+    declines_suite_defaults = frozenset({"generator.init"})
 
     def __init__(self, setup: AlgorithmContext, config: InfoGAILConfig | None = None) -> None:
         config = config or InfoGAILConfig()

@@ -385,6 +385,12 @@ class PointMazeSuite(Suite):
     can_render = True
     run_defaults: ClassVar[dict[str, Any]] = {"success_bar": 0.95}
     """38/40 per task counts as solved."""
+    algo_defaults: ClassVar[dict[str, str]] = {"generator.init": "bc"}
+    """A warm start, the generator cloned from the demonstrations (``generator.init=bc``): from
+    a cold start S-GAIL on maze4 learned the far corner's route late and then lost the
+    top-right one to it (0/40 from iteration 90 of 150); warm, every goal held 36/40 or more
+    from its first evaluation after the start in 3 seeds of 3 (results/pointmaze/README.md).
+    InfoGAIL declines it (no task labels to clone under)."""
 
     def __init__(self, config: MazeConfig | None = None) -> None:
         super().__init__(config or self.Config())

@@ -18,10 +18,12 @@ quaternions, and the same 18 numbers of the previous step; the positions multipl
 (hand displacement xyz, gripper).
 
 Defaults for the algorithms (``algo_defaults``): log pi in the absorbing state is minus the
-policy's entropy (``generator.absorbing_log_pi=entropy``), see :class:`SawyerSuite`. Both
-defaults come from S-GAIL on mw-reach2 (results/metaworld/README.md): with metres and log pi = 0
-its policies came to the edge of the success ball and stopped or drifted past it; with both it
-held the bar.
+policy's entropy (``generator.absorbing_log_pi=entropy``), and the generator starts warm, cloned
+from the demonstrations (``generator.init=bc``), see :class:`SawyerSuite`. The decimetres and
+the absorbing log pi come from S-GAIL on mw-reach2 (results/metaworld/README.md): with metres
+and log pi = 0 its policies came to the edge of the success ball and stopped or drifted past it;
+with both it held the bar. The warm start comes from mw-push2 and MT10, which a cold start does
+not solve.
 
 Starts. With the configuration frozen, Meta-World's resets are deterministic (``reset(seed=)`` is
 ignored), so the variety comes from this suite's own seeded random stream: the hand's start moves
@@ -375,12 +377,17 @@ class SawyerSuite(Suite):
     run_defaults: ClassVar[dict[str, Any]] = {
         "envs_per_task": 16, "success_bar": 0.95, "eval_every": 10, "render_every": 50}
     """16 episodes of up to 150 steps per task and iteration; 38/40 per task counts as solved."""
-    algo_defaults: ClassVar[Mapping[str, str]] = {"generator.absorbing_log_pi": "entropy"}
+    algo_defaults: ClassVar[Mapping[str, str]] = {"generator.absorbing_log_pi": "entropy",
+                                                  "generator.init": "bc"}
     """Episodes end at the first success here, and the policy is a density over 4 continuous
     actions: with log pi = 0 in the absorbing state, S-GAIL's reward f - (1 - beta) log pi paid
     every step before the goal about beta x (-H) = 3.7 more on average than a step after it (at
     the width of a trained mw-reach2 policy), a premium on not finishing; minus the entropy
-    there gives both the same expected term."""
+    there gives both the same expected term. And a warm start (``generator.init=bc``): from a
+    cold start S-GAIL's policy never moves the puck on mw-push2 (0/40 on both goals after 120
+    iterations) and solves 2 of MT10's tasks at best; warm, it held 38/40 on both push goals
+    from its first evaluation in 3 seeds of 3 and ended 8-10 MT10 tasks at 36/40 or more
+    (results/metaworld/README.md). InfoGAIL declines it (no task labels to clone under)."""
     target_radius: ClassVar[float] = 0.05
 
     def __init__(self, config: SawyerConfig | None = None) -> None:

@@ -111,3 +111,21 @@ def test_per_task_models_each_warm_start(setup):
     for w, c in zip(algo.models, cold.models):
         assert not all(torch.equal(a, b) for a, b in zip(w.learner.policy.parameters(),
                                                           c.learner.policy.parameters()))
+
+
+def test_the_meta_world_and_maze_suites_start_warm_and_the_paper_suites_cold():
+    """generator.init=bc is the Meta-World and PointMaze suites' default (their algo_defaults),
+    for every method with a generator except InfoGAIL, which declines it (no task labels);
+    grid2 and reacher2 keep the paper's cold start; --set still decides."""
+    from mtirl.runner import resolve
+
+    def init(algo, suite, sets=None):
+        return resolve(algo, suite, 0, sets or {}).algo_config.generator.init
+
+    for suite in ("mw-reach2", "mw-push2", "mw-mt10", "maze2", "maze4"):
+        assert init("sgail", suite) == "bc" and init("airl", suite) == "bc"
+        assert init("infogail", suite) == "none" and init("infogail-airl", suite) == "none"
+    assert init("infogail", "maze2", {"generator.init": "bc"}) == "bc"
+    assert init("sgail", "mw-push2", {"generator.init": "none"}) == "none"
+    for suite in ("grid2", "reacher2"):
+        assert init("sgail", suite) == "none" and init("airl", suite) == "none"
