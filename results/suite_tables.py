@@ -156,7 +156,7 @@ def curves(suite: str, by_algo: dict[str, list[Path]], out: Path) -> None:
         ax.set_xlabel("iteration")
         ax.set_ylim(-0.02, 1.02)
     axes[0][0].set_ylabel("greedy success (40 random starts)")
-    axes[0][-1].legend(fontsize=7, loc="upper left", ncol=2 if len(tasks) > 2 else 1)
+    axes[0][-1].legend(fontsize=7, loc="lower right", ncol=2 if len(tasks) > 2 else 1)
     fig.tight_layout()
     fig.savefig(out / f"curves-{suite}.png", dpi=110)
     plt.close(fig)
