@@ -172,11 +172,13 @@ def demos(
         if export_minari is not None and run_cfg.demo_file:
             raise MtirlError("--export-minari writes the suite's own demonstrations; leave "
                              "run.demo_file out")
-        if run_cfg.demo_file.startswith("minari:"):
+        from mtirl.minari_io import dataset_id
+
+        if dataset_id(run_cfg.demo_file) is not None:
             from mtirl.minari_io import load_minari
 
             path = Path(run_cfg.demo_file)
-            trajs = load_minari(run_cfg.demo_file[len("minari:"):], suite_obj, run_cfg.terminal,
+            trajs = load_minari(dataset_id(run_cfg.demo_file), suite_obj, run_cfg.terminal,
                                 run_cfg.demo_tasks)
             validate_demos(trajs, suite_obj, path)
             how = "read from a local Minari dataset (run.demo_file)"

@@ -53,8 +53,9 @@ PREFIX = "minari:"
 _ID = re.compile(r"^(?:[A-Za-z0-9_.-]+/)*[A-Za-z0-9_.-]+-v\d+$")
 
 
-def is_minari(demo_file: str) -> bool:
-    return demo_file.startswith(PREFIX)
+def dataset_id(demo_file: str) -> str | None:
+    """The Minari dataset id a ``run.demo_file`` names (``minari:<id>``), or None for a file."""
+    return demo_file[len(PREFIX):] if demo_file.startswith(PREFIX) else None
 
 
 def _minari() -> Any:

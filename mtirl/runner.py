@@ -353,13 +353,13 @@ def _truncate_rows(path: Path, next_iteration: int) -> None:
 # -- one run ----------------------------------------------------------------------------------
 
 def _demonstrations(run: RunConfig, suite: Suite) -> tuple[Trajectories, Path]:
-    if run.demo_tasks and not run.demo_file.startswith("minari:"):
+    from mtirl.minari_io import dataset_id, load_minari
+
+    name = dataset_id(run.demo_file)
+    if run.demo_tasks and name is None:
         raise ConfigError("run.demo_tasks applies to Minari datasets only "
                           "(run.demo_file=minari:<dataset id>)")
-    if run.demo_file.startswith("minari:"):
-        from mtirl.minari_io import load_minari
-
-        name = run.demo_file[len("minari:"):]
+    if name is not None:
         demos = load_minari(name, suite, run.terminal, run.demo_tasks)
         validate_demos(demos, suite, Path(run.demo_file))
         return demos, Path(run.demo_file)
