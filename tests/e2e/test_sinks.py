@@ -125,6 +125,18 @@ def test_a_suite_without_positions_trains_evaluates_and_records(plugins, tmp_pat
     assert easy["final_at_bar"] is True
 
 
+def register(monkeypatch, tmp_path, module: str, source: str, group: str, name: str,
+             attr: str) -> None:
+    """Write `source` as `module` on sys.path and register `module:attr` as `name` in the
+    entry-point `group`, as an installed plugin package would (undone after the test)."""
+    (tmp_path / f"{module}.py").write_text(source)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    real = registry._entry_points
+    extra = [md.EntryPoint(name, f"{module}:{attr}", group)]
+    monkeypatch.setattr(registry, "_entry_points",
+                        lambda g: real(g) + (extra if g == group else []))
+
+
 BAD_SINKS = '''
 from mtirl.plugin import Sink
 
@@ -146,12 +158,8 @@ def test_check_sink_passes_the_built_ins_and_fails_a_broken_sink(monkeypatch, tm
     from mtirl.testing import check_sink
 
     assert all(c.ok for c in check_sink("jsonl"))
-    (tmp_path / "bad_sinks_mod.py").write_text(BAD_SINKS)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    real = registry._entry_points
-    extra = [md.EntryPoint("no-resume", "bad_sinks_mod:NoResume", "mtirl.sinks")]
-    monkeypatch.setattr(registry, "_entry_points",
-                        lambda group: real(group) + (extra if group == "mtirl.sinks" else []))
+    register(monkeypatch, tmp_path, "bad_sinks_mod", BAD_SINKS, "mtirl.sinks", "no-resume",
+             "NoResume")
     import bad_sinks_mod
 
     try:
@@ -188,12 +196,8 @@ class Grid2Measured(Grid2):
 
 
 def test_a_plugin_evaluators_task_metrics_join_the_summary(monkeypatch, tmp_path):
-    (tmp_path / "measured_mod.py").write_text(MEASURE_MODULE)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    real = registry._entry_points
-    extra = [md.EntryPoint("grid2-measured", "measured_mod:Grid2Measured", "mtirl.suites")]
-    monkeypatch.setattr(registry, "_entry_points",
-                        lambda group: real(group) + (extra if group == "mtirl.suites" else []))
+    register(monkeypatch, tmp_path, "measured_mod", MEASURE_MODULE, "mtirl.suites",
+             "grid2-measured", "Grid2Measured")
     try:
         spec = resolve("sgail", "grid2-measured", 0, TINY | {"run.sinks": ""}, iterations=4)
         summary = execute(spec, tmp_path / "out")
