@@ -172,14 +172,11 @@ def demos(
         if export_minari is not None and run_cfg.demo_file:
             raise MtirlError("--export-minari writes the suite's own demonstrations; leave "
                              "run.demo_file out")
-        from mtirl.minari_io import dataset_id
+        from mtirl.minari_io import dataset_id, load_minari
 
-        if dataset_id(run_cfg.demo_file) is not None:
-            from mtirl.minari_io import load_minari
-
+        if (name := dataset_id(run_cfg.demo_file)) is not None:
             path = Path(run_cfg.demo_file)
-            trajs = load_minari(dataset_id(run_cfg.demo_file), suite_obj, run_cfg.terminal,
-                                run_cfg.demo_tasks)
+            trajs = load_minari(name, suite_obj, run_cfg.terminal, run_cfg.demo_tasks)
             validate_demos(trajs, suite_obj, path)
             how = "read from a local Minari dataset (run.demo_file)"
         elif run_cfg.demo_file:
