@@ -3,12 +3,11 @@ errors, huge seed ranges, unknown matrix-file keys, non-finite settings and demo
 unreadable metrics in a report, and compare aimed at a folder."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import torch
+from helpers import assert_one_line, cli
 from typer.testing import CliRunner
 
 from mtirl.api import Trajectories
@@ -20,19 +19,6 @@ from mtirl.matrix import load_matrix_file
 runner = CliRunner()
 FAST = ["--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
         "--set", "run.eval_all_starts=false", "--set", "run.sinks="]
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mtirl.cli", *args], capture_output=True,
-                          text=True, timeout=600)
-
-
-def assert_one_line(done: subprocess.CompletedProcess, code: int, *words: str) -> None:
-    assert done.returncode == code, done.stderr
-    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), done.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 def test_command_line_errors_are_one_line():

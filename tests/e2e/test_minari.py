@@ -3,13 +3,12 @@ train a run whose metrics equal, byte for byte, the run on the .npz they came fr
 goal-conditioned PointMaze dataset made with minari.DataCollector trains maze2 through the goal
 map; bad datasets and settings get one line."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from helpers import assert_one_line, cli
 from typer.testing import CliRunner
 
 from mtirl.cli import app
@@ -26,19 +25,6 @@ SHORT = {"grid2": ["--iterations", "3", "--set", "run.envs_per_task=8", "--set",
 @pytest.fixture(autouse=True)
 def _local_datasets(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-
-
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "mtirl.cli", *args], capture_output=True,
-                          text=True, timeout=600)
-
-
-def one_line(done: subprocess.CompletedProcess, code: int, *words: str) -> None:
-    assert done.returncode == code, done.stderr
-    lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error:"), done.stderr
-    for w in words:
-        assert w in lines[0], lines[0]
 
 
 @pytest.mark.parametrize("suite", ["grid2", "reacher2"])
@@ -226,21 +212,21 @@ def test_a_goal_conditioned_pointmaze_dataset_trains_maze2_through_the_goal_map(
     assert (tmp_path / "maze2" / "bc" / "seed0" / "metrics.jsonl").read_text().count("\n") == 3
 
 
-def test_bad_minari_input_is_one_line(tmp_path, monkeypatch):
+def test_bad_minari_input_is_assert_one_line(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     run = ["run", "--iterations", "1", "--out", str(tmp_path / "runs"), "--set", "run.sinks="]
-    one_line(cli(*run, "--set", "run.demo_file=minari:nope/none-v0"), 2, "not among the local")
-    one_line(cli(*run, "--set", "run.demo_file=minari:bad name"), 2, "not a Minari dataset id")
-    one_line(cli(*run, "--set", "run.demo_tasks=goal"), 2, "Minari datasets only")
+    assert_one_line(cli(*run, "--set", "run.demo_file=minari:nope/none-v0"), 2, "not among the local")
+    assert_one_line(cli(*run, "--set", "run.demo_file=minari:bad name"), 2, "not a Minari dataset id")
+    assert_one_line(cli(*run, "--set", "run.demo_tasks=goal"), 2, "Minari datasets only")
     assert runner.invoke(app, ["demos", "--suite", "grid2", "--set", "run.demos=2",
                                "--export-minari", "mtirl/g2-v0"]).exit_code == 0
-    one_line(cli("demos", "--suite", "grid2", "--set", "run.demos=2", "--export-minari",
+    assert_one_line(cli("demos", "--suite", "grid2", "--set", "run.demos=2", "--export-minari",
                  "mtirl/g2-v0"), 2, "exists already")
-    one_line(cli(*run, "--suite", "reacher2", "--set", "run.demo_file=minari:mtirl/g2-v0"), 2,
+    assert_one_line(cli(*run, "--suite", "reacher2", "--set", "run.demo_file=minari:mtirl/g2-v0"), 2,
              "observations have shape")
-    one_line(cli(*run, "--set", "run.demo_file=minari:mtirl/g2-v0", "--set",
+    assert_one_line(cli(*run, "--set", "run.demo_file=minari:mtirl/g2-v0", "--set",
                  "run.demo_tasks=task=nowhere"), 2, "no task 'nowhere'")
-    one_line(cli(*run, "--set", "run.demo_file=minari:mtirl/g2-v0", "--set",
+    assert_one_line(cli(*run, "--set", "run.demo_file=minari:mtirl/g2-v0", "--set",
                  "run.demo_tasks=goal"), 2, "desired_goal")
     assert not (tmp_path / "runs" / "grid2" / "sgail" / "seed0" / "metrics.jsonl").exists()
     assert Path(tmp_path / "minari" / "mtirl" / "g2-v0").is_dir()
