@@ -440,6 +440,9 @@ class Suite(abc.ABC):
     can_render: ClassVar[bool] = False
     """True when :meth:`render` draws episodes (it may still return None on a machine without
     OpenGL)."""
+    metric_units: ClassVar[Mapping[str, str]] = {}
+    """The unit of each :meth:`episode_metrics` number that has one (``{"final_distance": "m"}``),
+    shown in its plot's title."""
     run_defaults: ClassVar[Mapping[str, Any]] = {}
     """Run settings (:class:`mtirl.runner.RunConfig` fields) this suite changes from the common
     defaults, e.g. ``{"success_bar": 0.95}``; ``--set run.<key>=...`` still overrides them."""

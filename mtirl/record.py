@@ -73,12 +73,53 @@ def metric_entity(key: str) -> str:
     return key if key.startswith(("eval/", "train/")) else f"train/{key}"
 
 
+def task_order(spec: SuiteSpec) -> list[str]:
+    """The order tasks are shown in everywhere in a recording: by name. The viewer lists a
+    plot's series in the order of their entity paths (``eval/<task>/...``), whatever order they
+    were logged in, so the per-task views (rollouts, episodes, value maps) follow it too."""
+    return sorted(t.name for t in spec.tasks)
+
+
+def series_width(spec: SuiteSpec, task: str) -> float:
+    """Line width of a task's series: from 3.5 for the first task in :func:`task_order` down to
+    1.5 for the last, which the viewer draws on top; where the tasks' curves coincide (all at 0,
+    all at 1) every task's colour still shows, as nested lines."""
+    order = task_order(spec)
+    return 3.5 - 2.0 * order.index(task) / max(len(order) - 1, 1)
+
+
+UNIT_RANGE = (-0.05, 1.05)
+"""The y range of the 0-1 plots: a margin, so that a curve at 0 or 1 is not drawn on the edge."""
+
+
+def tiles(views: Sequence[Any], columns: int = 3, name: str | None = None) -> Any:
+    """`views` in rows of at most `columns`, the rows as even as possible and each filling the
+    width: no empty cells (a grid of 5 in 3 columns leaves one)."""
+    views = list(views)
+    if len(views) <= columns:
+        return rrb.Horizontal(*views, name=name)
+    rows = math.ceil(len(views) / columns)
+    sizes = [len(views) // rows + (r < len(views) % rows) for r in range(rows)]
+    starts = np.cumsum([0, *sizes])
+    return rrb.Vertical(*[rrb.Horizontal(*views[a:b]) for a, b in zip(starts[:-1], starts[1:])],
+                        name=name)
+
+
+def _title(quantity: str, units: Mapping[str, str], *, spaced: bool = True) -> str:
+    """A metric's plot title: its name (underscores as spaces unless not `spaced`), with its
+    unit when it has one (``final distance (m)``)."""
+    unit = units.get(quantity)
+    return (quantity.replace("_", " ") if spaced else quantity) + (f" ({unit})" if unit else "")
+
+
 def _series(paths: list[str], name: str, *, unit_range: bool = False,
             legend: bool = True) -> rrb.TimeSeriesView:
-    """A plot of `paths`; `legend` False for the small views, whose lines are the task colours
-    the large success view's legend names (or one line, named by the view's title): a legend
-    covered the start of every curve there."""
-    axis = rrb.ScalarAxis(range=(-0.02, 1.02), zoom_lock=False) if unit_range else None
+    """A plot of `paths` (in entity-path order, the order the viewer lists them); `legend` False
+    for the small views, whose lines are the task colours the large success view's legend
+    names (or one line, named by the view's title): a legend covered the start of every curve
+    there."""
+    axis = rrb.ScalarAxis(range=UNIT_RANGE, zoom_lock=False) if unit_range else None
+    paths = sorted(paths)
     return rrb.TimeSeriesView(origin="/", contents=[f"+ /{p}" for p in paths], name=name,
                               axis_y=axis, plot_legend=None if legend else rrb.PlotLegend(visible=False))
 
@@ -107,14 +148,18 @@ def _measure_view(quantity: str) -> str:
 def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
               metric_keys: Sequence[str] = (),
               episodes: Sequence[tuple[str, int]] = (),
-              scene_bounds: tuple[float, float, float, float] | None = None) -> rrb.Blueprint:
+              scene_bounds: tuple[float, float, float, float] | None = None,
+              units: Mapping[str, str] | None = None) -> rrb.Blueprint:
     """The run's layout (see the module docstring).
 
     `metric_keys` are metric keys (``eval/red/success``, ``disc/loss``); `episodes` the
     (task, iteration) of each rendered episode; `scene_bounds` the scene's (x_min, y_min, x_max,
-    y_max), which the rollout views are zoomed to (a small margin around it).
+    y_max), which the rollout views are zoomed to (a small margin around it); `units` the unit
+    of each evaluation quantity that has one (``{"final_distance": "m"}``). Tasks appear in
+    :func:`task_order` in every view.
     """
-    names = [t.name for t in spec.tasks]
+    units = {"time/wall": "s", **(units or {})}
+    names = task_order(spec)
     evals: dict[str, list[str]] = {}  # quantity -> its per-task entities
     train_success: list[str] = []
     training: list[str] = []
@@ -127,18 +172,17 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
         else:
             training.append(metric_entity(key))
     success = _series(evals.get("success", [f"eval/{n}/success" for n in names]),
-                      "success per task (greedy, 0-1)", unit_range=True)
-    others: list[Any] = [_series(evals[q], q.replace("_", " "), unit_range=True, legend=False)
+                      "greedy success", unit_range=True)
+    others: list[Any] = [_series(evals[q], _title(q, units), unit_range=True, legend=False)
                          for q in SUCCESS_KEYS[1:] if q in evals]
-    others += [_series(evals[q], q.replace("_", " "), legend=False) for q in RETURN_KEYS
+    others += [_series(evals[q], _title(q, units), legend=False) for q in RETURN_KEYS
                if q in evals]
-    others += [_series(paths, q.replace("_", " "), legend=False) for q, paths in evals.items()
+    others += [_series(paths, _title(q, units), legend=False) for q, paths in evals.items()
                if q not in SUCCESS_KEYS + RETURN_KEYS and not _is_reward_measure(q)]
-    top: Any = (rrb.Horizontal(success, rrb.Grid(*others, grid_columns=min(len(others), 3)),
-                               column_shares=[2.0, min(len(others), 3)])
+    top: Any = (rrb.Horizontal(success, tiles(others), column_shares=[2.0, min(len(others), 3)])
                 if others else success)
     overview: list[Any] = [top]
-    shares = [2.0]
+    shares = [3.0 if len(others) > 3 else 2.0]  # two rows of small plots: room for their ticks
     if has_scene:
         bounds = None
         if scene_bounds is not None:
@@ -160,18 +204,20 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
         shares.append(2.0)
     tabs: list[Any] = [rrb.Vertical(*overview, row_shares=shares, name="overview")]
     if training or train_success:
-        views = ([_series(train_success, "success per task (training episodes, 0-1)",
-                          unit_range=True)] if train_success else [])
-        views += [_series([p], p.removeprefix("train/"), legend=False) for p in sorted(training)]
-        tabs.append(rrb.Grid(*views, name="training"))
+        views = ([_series(train_success, "training success", unit_range=True)]
+                 if train_success else [])
+        views += [_series([p], _title(p.removeprefix("train/"), units, spaced=False),
+                          legend=False)
+                  for p in sorted(training)]
+        tabs.append(tiles(views, columns=4, name="training"))
     measures: dict[str, list[str]] = {}
     for q, paths in evals.items():
         if _is_reward_measure(q):
             measures.setdefault(_measure_view(q), []).extend(paths)
     if measures:
-        tabs.append(rrb.Grid(*[_series(paths, q.replace("__", ", ").replace("_", " "),
-                                       unit_range="success" in q)
-                               for q, paths in measures.items()], name="reward recovery"))
+        tabs.append(tiles([_series(paths, q.replace("__", ", ").replace("_", " "),
+                                   unit_range="success" in q)
+                           for q, paths in measures.items()], name="reward recovery"))
     if has_values:
         values = rrb.Horizontal(*[
             rrb.Spatial2DView(origin=f"/value/{n}", name=f"V(s, c={n})") for n in names])
@@ -187,7 +233,8 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     if episodes:
         tabs.append(rrb.Grid(*[
             rrb.Spatial2DView(origin=f"/render/{task}/iteration_{it}", name=f"{task}, iteration {it}")
-            for task, it in sorted(episodes, key=lambda e: (names.index(e[0]), e[1]))],
+            for task, it in sorted(episodes, key=lambda e: (names.index(e[0]), e[1]))
+            if task in names],
             grid_columns=len({it for _, it in episodes}), name="episodes (frame timeline)"))
     # The left panel lists the open recordings by run name; the time panel stays (collapsed to
     # its scrubber) for playing episodes on the frame timeline.
@@ -195,10 +242,9 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
                          rrb.SelectionPanel(state="collapsed"), rrb.TimePanel(state="collapsed"))
 
 
-def read_layout(path: Path) -> list[dict[str, Any]]:
-    """The views of the newest blueprint in a recording file, as dicts with ``name``,
-    ``origin``, ``kind`` (``TimeSeries``, ``2D``) and ``contents`` (query lines); for tests and
-    tools (the viewer applies the newest default blueprint)."""
+def _newest_blueprint(path: Path) -> list[tuple[str, Any]]:
+    """(entity path, record batch) of every chunk of the newest blueprint in a recording file
+    (the viewer applies the newest default blueprint)."""
     from rerun.chunk import RrdReader
 
     reader = RrdReader(str(path))
@@ -209,11 +255,57 @@ def read_layout(path: Path) -> list[dict[str, Any]]:
         t = max(max(b.column("log_time").to_pylist()) for _, b in chunks)
         if stamp is None or t > stamp:
             newest, stamp = chunks, t
+    return newest
 
-    def last(batch: Any, column: str) -> Any:
-        value = batch.column(column).to_pylist()[-1]
-        return value[0] if isinstance(value, list) and len(value) == 1 else value
 
+def _last(batch: Any, column: str) -> Any:
+    value = batch.column(column).to_pylist()[-1]
+    return value[0] if isinstance(value, list) and len(value) == 1 else value
+
+
+CONTAINER_KINDS = {1: "Tabs", 2: "Horizontal", 3: "Vertical", 4: "Grid"}
+
+
+def read_tree(path: Path) -> dict[str, Any]:
+    """The newest blueprint's layout as a tree: containers are dicts with ``kind``
+    (:data:`CONTAINER_KINDS`), ``name``, ``grid_columns`` and ``children`` in their order on
+    screen; views are the dicts of :func:`read_layout`. For tests and tools."""
+    chunks = _newest_blueprint(path)
+    views = {"/" + k.lstrip("/"): v for k, v in _views(chunks).items()}
+    containers: dict[str, dict[str, Any]] = {}
+    for entity, batch in chunks:
+        if "ContainerBlueprint:container_kind" in batch.schema.names:
+            cols = batch.schema.names
+            containers[entity] = {
+                "kind": CONTAINER_KINDS.get(_last(batch, "ContainerBlueprint:container_kind")),
+                "name": (_last(batch, "ContainerBlueprint:display_name")
+                         if "ContainerBlueprint:display_name" in cols else None),
+                "grid_columns": (_last(batch, "ContainerBlueprint:grid_columns")
+                                 if "ContainerBlueprint:grid_columns" in cols else None),
+                "contents": ["/" + c for c in _last(batch, "ContainerBlueprint:contents") or []]}
+    inner = {c for node in containers.values() for c in node["contents"]}
+
+    def build(entity: str) -> dict[str, Any]:
+        if entity in views:
+            return views[entity]
+        node = containers[entity]
+        return {**{k: v for k, v in node.items() if k != "contents"},
+                "children": [build(c) for c in node["contents"] if c in views or c in containers]}
+
+    (root,) = [e for e in containers if e not in inner]
+    return build(root)
+
+
+def read_layout(path: Path) -> list[dict[str, Any]]:
+    """The views of the newest blueprint in a recording file, as dicts with ``name``,
+    ``origin``, ``kind`` (``TimeSeries``, ``2D``) and ``contents`` (query lines); for tests and
+    tools (the viewer applies the newest default blueprint)."""
+    return list(_views(_newest_blueprint(path)).values())
+
+
+def _views(newest: list[tuple[str, Any]]) -> dict[str, dict[str, Any]]:
+    """View entity path -> its dict (see :func:`read_layout`)."""
+    last = _last
     views: dict[str, dict[str, Any]] = {}
     for entity, batch in newest:
         cols = batch.schema.names
@@ -225,7 +317,7 @@ def read_layout(path: Path) -> list[dict[str, Any]]:
         elif "ViewContents:query" in cols:
             views.setdefault(entity.rsplit("/", 1)[0], {})["contents"] = list(
                 batch.column("ViewContents:query").to_pylist()[-1])
-    return list(views.values())
+    return views
 
 
 class Recorder:
@@ -241,8 +333,10 @@ class Recorder:
 
     def __init__(self, path: Path, spec: SuiteSpec, scene: Scene | None, has_values: bool,
                  *, run_name: str, recording_id: str | None = None, has_frames: bool = False,
-                 rendered_iterations: Sequence[int] = ()) -> None:
+                 rendered_iterations: Sequence[int] = (),
+                 units: Mapping[str, str] | None = None) -> None:
         self.path = path
+        self.units = dict(units or {})
         self.spec = spec
         self.scene = scene
         self.has_values = has_values
@@ -273,7 +367,8 @@ class Recorder:
             self.rec.save(str(self.path), default_blueprint=blueprint(
                 self.spec, has_scene=self.scene is not None, has_values=self.has_values,
                 metric_keys=self._keys, episodes=self._episodes,
-                scene_bounds=self.scene.bounds if self.scene is not None else None))
+                scene_bounds=self.scene.bounds if self.scene is not None else None,
+                units=self.units))
 
     def _log_scene(self, scene: Scene) -> None:
         x0, y0, x1, y1 = scene.bounds
@@ -313,10 +408,12 @@ class Recorder:
                 rgba = (grey, grey, grey, 255)
             else:
                 rgba = tuple(int(0.45 * c + 0.55 * 255) for c in task.color) + (255,)
-            style = rr.SeriesLines(colors=[rgba], names=[f"{task.name}: {control.replace('_', ' ')}"])
+            style = rr.SeriesLines(colors=[rgba], names=[f"{task.name}: {control.replace('_', ' ')}"],
+                                   widths=[series_width(self.spec, task.name)])
         elif len(parts) == 3 and parts[0] in ("eval", "train") and parts[1] in tasks:
             task = tasks[parts[1]]
-            style = rr.SeriesLines(colors=[_rgba(task.color)], names=[task.name])
+            style = rr.SeriesLines(colors=[_rgba(task.color)], names=[task.name],
+                                   widths=[series_width(self.spec, task.name)])
         else:
             colour = _TRAIN_PALETTE[len([k for k in self._keys if not k.startswith("eval/")])
                                     % len(_TRAIN_PALETTE)]

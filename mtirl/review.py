@@ -166,10 +166,12 @@ def write_comparison(folder: Path, out: Path | None = None) -> Path:
     rec = rr.RecordingStream("mtirl-compare", recording_id=str(uuid.uuid4()))
     tabs: list[Any] = []
     seed_tabs: list[Any] = []
-    axis = rrb.ScalarAxis(range=(-0.02, 1.02))
+    from mtirl.record import UNIT_RANGE
+
+    axis = rrb.ScalarAxis(range=UNIT_RANGE)
     for suite, tasks in sorted(table.items()):
         views, seed_views = [], []
-        for task, algos in tasks.items():
+        for task, algos in sorted(tasks.items()):  # the viewer's order (entity paths)
             base = f"success/{suite}/{task}"
             for algo, series in algos.items():
                 c = colour[algo]

@@ -474,7 +474,7 @@ class Training:
             has_frames=suite.can_render,
             run_name=f"{run_spec.name} on {run_spec.suite}, seed {run_spec.seed}",
             config=run_spec.resolved(), resumed=resumed, segment=self.state.segments,
-            recording_id=self.state.recording_id)
+            recording_id=self.state.recording_id, units=dict(suite.metric_units))
         sinks: list[Sink] = [JsonLinesSink(setup)]
         for name in dict.fromkeys(self.run_cfg.sinks):  # in order, each once
             if name != "jsonl":  # always on, first

@@ -22,7 +22,7 @@ import contextlib
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -54,6 +54,8 @@ class SinkSetup:
     """1 for a fresh run, one more per resume."""
     recording_id: str
     """An id shared by every segment of the run."""
+    units: Mapping[str, str] = field(default_factory=dict)
+    """Units of the suite's evaluation metrics (:attr:`mtirl.api.Suite.metric_units`)."""
 
 
 class Sink:
@@ -178,7 +180,8 @@ class RerunSink(Sink):
         rendered = [it for it in range(total) if due(every, it, total)] if every else []
         self.recorder = Recorder(setup.run_dir / name, setup.spec, setup.scene, setup.has_values,
                                  run_name=setup.run_name, recording_id=setup.recording_id,
-                                 has_frames=setup.has_frames, rendered_iterations=rendered)
+                                 has_frames=setup.has_frames, rendered_iterations=rendered,
+                                 units=setup.units)
         if setup.segment == 1:
             self.recorder.config(setup.config)
 

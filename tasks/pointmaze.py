@@ -384,6 +384,7 @@ class PointMazeSuite(Suite):
     name: ClassVar[str]
     can_render = True
     run_defaults: ClassVar[dict[str, Any]] = {"success_bar": 0.95}
+    metric_units: ClassVar[dict[str, str]] = {"final_distance": "m", "min_distance": "m"}
     """38/40 per task counts as solved."""
     algo_defaults: ClassVar[dict[str, str]] = {"generator.init": "bc"}
     """A warm start, the generator cloned from the demonstrations (``generator.init=bc``): from

@@ -355,6 +355,7 @@ class Reacher2(Suite):
 
     Config = Reacher2Config
     run_defaults = {"success_bar": 0.95}
+    metric_units = {"final_distance": "m", "min_distance": "m"}
     can_render = True
     """38/40 successes per task count as solved."""
 

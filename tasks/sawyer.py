@@ -374,6 +374,7 @@ class SawyerSuite(Suite):
     Config = SawyerConfig
     name: ClassVar[str]
     can_render = True
+    metric_units: ClassVar[dict[str, str]] = {"final_distance": "m", "min_distance": "m"}
     run_defaults: ClassVar[dict[str, Any]] = {
         "envs_per_task": 16, "success_bar": 0.95, "eval_every": 10, "render_every": 50}
     """16 episodes of up to 150 steps per task and iteration; 38/40 per task counts as solved."""

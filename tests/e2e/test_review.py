@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from mtirl.record import read_layout
+from mtirl.record import read_layout, read_tree
 from mtirl.runner import execute, resolve
 
 SMALL = {"run.envs_per_task": "4", "run.eval_every": "2", "run.eval_trials": "4",
@@ -62,7 +62,7 @@ def test_views_by_quantity_with_success_on_a_unit_axis_in_task_colours(grid_and_
 
     path = grid_and_reacher / "grid2" / "sgail" / "seed0" / "recording.rrd"
     views = {v["name"]: v for v in read_layout(path)}
-    success = views["success per task (greedy, 0-1)"]
+    success = views["greedy success"]
     assert success["kind"] == "TimeSeries"
     assert sorted(success["contents"]) == ["+ /eval/bottom_left/success", "+ /eval/top_right/success"]
     # returns, the generator's value loss and its KL each have their own view (own y range)
@@ -84,7 +84,7 @@ def test_views_by_quantity_with_success_on_a_unit_axis_in_task_colours(grid_and_
     ranges = [v for s in reader.blueprints() for c in reader.stream(store=s)
               if str(c.entity_path).endswith("/ScalarAxis")
               for v in c.to_record_batch().column("ScalarAxis:range").to_pylist()]
-    assert any(np.allclose(np.ravel(r), [-0.02, 1.02]) for r in ranges)
+    assert any(np.allclose(np.ravel(r), [-0.05, 1.05]) for r in ranges)
 
 
 def test_every_rendered_episode_is_its_own_entity_on_the_frame_timeline(grid_and_reacher):
@@ -101,8 +101,8 @@ def test_every_rendered_episode_is_its_own_entity_on_the_frame_timeline(grid_and
                  "blue, iteration 3"):
         assert name in views, sorted(views)
     assert views["episode: blue, iteration 0"]["origin"] == "/render/blue/iteration_0"
-    assert views["final distance"]["contents"] == ["+ /eval/red/final_distance",
-                                                    "+ /eval/blue/final_distance"]
+    assert views["final distance (m)"]["contents"] == ["+ /eval/blue/final_distance",
+                                                        "+ /eval/red/final_distance"]
 
 
 def test_value_maps_carry_their_colour_scale(grid_and_reacher):
@@ -162,6 +162,51 @@ def test_no_view_of_a_blueprint_is_empty(grid_and_reacher):
             for w in wanted:
                 w = w.removesuffix("/**")
                 assert any(e == w or e.startswith(w + "/") for e in logged), (suite, view["name"], w)
+
+
+def walk(node):
+    """Every view of a layout tree in its order on screen, and every container."""
+    if "children" not in node:
+        return [node], []
+    views, containers = [], [node]
+    for child in node["children"]:
+        v, c = walk(child)
+        views += v
+        containers += c
+    return views, containers
+
+
+def test_one_task_order_in_every_view(grid_and_reacher):
+    """reacher2's tasks are red (index 0) and blue: the viewer lists a plot's series by entity
+    path (blue first), so the rollouts, the episodes and every plot's contents list blue first
+    too; each task's line is wider than the next one's, so coinciding curves all show."""
+    path = grid_and_reacher / "reacher2" / "sgail" / "seed0" / "recording.rrd"
+    views, _ = walk(read_tree(path))
+    order = {"blue": 0, "red": 1}
+    for prefix in ("rollouts: ", "episode: ", ""):
+        named = [v["name"].removeprefix(prefix).split(",")[0] for v in views
+                 if v["kind"] == "2D" and v["name"].startswith(prefix)
+                 and v["name"].removeprefix(prefix).split(",")[0] in order]
+        assert named and named == sorted(named, key=order.get), (prefix, named)
+    plots = [v for v in views if v["kind"] == "TimeSeries" and len(v["contents"]) > 1]
+    assert plots
+    for v in plots:
+        assert v["contents"] == sorted(v["contents"]), v
+    found = chunks(path)
+    widths = {t: column(found[f"/eval/{t}/success"], "SeriesLines:widths") for t in order}
+    assert widths["blue"][0][0] > widths["red"][0][0] > 0
+
+
+def test_no_grid_leaves_an_empty_cell(grid_and_reacher):
+    """Small plots are laid out in rows that each fill the width; the only grid (the episodes
+    tab) is full: tasks x rendered iterations."""
+    for suite in ("grid2", "reacher2"):
+        path = grid_and_reacher / suite / "sgail" / "seed0" / "recording.rrd"
+        _, containers = walk(read_tree(path))
+        for c in containers:
+            if c["kind"] == "Grid":
+                assert c["grid_columns"] and len(c["children"]) % c["grid_columns"] == 0, c["name"]
+            assert c["children"], c["name"]  # and no container without views
 
 
 @pytest.fixture(scope="module")
