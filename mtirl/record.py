@@ -120,8 +120,12 @@ def _series(paths: list[str], name: str, *, unit_range: bool = False,
     there."""
     axis = rrb.ScalarAxis(range=UNIT_RANGE, zoom_lock=False) if unit_range else None
     paths = sorted(paths)
+    if not legend:
+        shown = rrb.PlotLegend(visible=False)
+    else:  # a 0-1 curve starts at the bottom left and rises: the legend goes bottom right
+        shown = rrb.PlotLegend(rrb.Corner2D.RightBottom if unit_range else None)
     return rrb.TimeSeriesView(origin="/", contents=[f"+ /{p}" for p in paths], name=name,
-                              axis_y=axis, plot_legend=None if legend else rrb.PlotLegend(visible=False))
+                              axis_y=axis, plot_legend=shown)
 
 
 def _is_reward_measure(quantity: str) -> bool:
@@ -507,6 +511,8 @@ class Recorder:
         if self.path.exists() and not has_end(self.path):
             raise OSError(errno.EIO, "the recording was cut short: its writer could not end the "
                           "file (a full disk, a quota or a file-size limit?)", str(self.path))
+        if self.path.exists():
+            compact_rrd(self.path)
 
 
 FLUSH_TIMEOUT = 30.0
@@ -615,24 +621,60 @@ def finish_rrd(path: Path, timeout: float = 120.0) -> bool:
     ``rerun rrd optimize`` (same data, chunks compacted) into a temporary file that then
     replaces it. True if rewritten; False (the file left as it was, which the viewer still
     reads) when it needed nothing or the rewrite failed."""
+    if has_end(path):
+        return False
+    return _optimize(path, timeout)
+
+
+COMPACT_ABOVE = 256
+"""A closed recording of more messages than this is compacted (:func:`compact_rrd`)."""
+
+
+def compact_rrd(path: Path, timeout: float = 120.0) -> bool:
+    """Merge a closed recording's many small chunks (the writer sends one every 2 s, per entity)
+    into few large ones with ``rerun rrd optimize``: the same data, a third of the size, and it
+    loads in the web viewer under software rendering in about a third of the time (39 s instead
+    of 102 s for a 21-iteration maze2 recording; results/example-recording). Files of at most
+    :data:`COMPACT_ABOVE` messages are left as they are. True if rewritten; False (the file
+    as it was) when it was small or the rewrite failed."""
+    data = path.read_bytes()
+    if _count_messages(data) <= COMPACT_ABOVE:
+        return False
+    return _optimize(path, timeout)
+
+
+def _count_messages(data: bytes) -> int:
+    import struct
+
+    off, n = 12, 0
+    while off + 16 <= len(data):
+        kind, length = struct.unpack_from("<QQ", data, off)
+        if kind == 0:
+            break
+        off += 16 + length
+        n += 1
+    return n
+
+
+def _optimize(path: Path, timeout: float) -> bool:
+    """Rewrite `path` with ``rerun rrd optimize`` through a temporary file that replaces it only
+    when the rewrite ended its stream; True if replaced."""
     import subprocess
 
     from mtirl.review import _rerun
 
-    if has_end(path):
-        return False
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         done = subprocess.run([*_rerun(), "rrd", "optimize", "--continue-on-error", str(path),
                                "-o", str(tmp)], capture_output=True, timeout=timeout)
         if done.returncode != 0 or not tmp.exists() or not has_end(tmp):
-            tmp.unlink(missing_ok=True)
             return False
         os.replace(tmp, path)
         return True
     except (OSError, subprocess.SubprocessError):
-        tmp.unlink(missing_ok=True)
         return False
+    finally:  # (also when interrupted: the original stays, the half-written copy goes)
+        tmp.unlink(missing_ok=True)
 
 
 def segments(run_dir: Path) -> list[Path]:
