@@ -120,10 +120,11 @@ def _series(paths: list[str], name: str, *, unit_range: bool = False,
     there."""
     axis = rrb.ScalarAxis(range=UNIT_RANGE, zoom_lock=False) if unit_range else None
     paths = sorted(paths)
+    shown = None  # the viewer's default (an empty PlotLegend() would log a chunk without data)
     if not legend:
         shown = rrb.PlotLegend(visible=False)
-    else:  # a 0-1 curve starts at the bottom left and rises: the legend goes bottom right
-        shown = rrb.PlotLegend(rrb.Corner2D.RightBottom if unit_range else None)
+    elif unit_range:  # a 0-1 curve starts at the bottom left and rises: the legend goes bottom right
+        shown = rrb.PlotLegend(rrb.Corner2D.RightBottom)
     return rrb.TimeSeriesView(origin="/", contents=[f"+ /{p}" for p in paths], name=name,
                               axis_y=axis, plot_legend=shown)
 
