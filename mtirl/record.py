@@ -37,6 +37,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from mtirl.api import Scene, SuiteSpec
+from mtirl.review import UNIT_RANGE, _rerun
 
 
 def read_metrics(path: Path) -> list[dict[str, Any]]:
@@ -88,8 +89,6 @@ def series_width(spec: SuiteSpec, task: str) -> float:
     return 3.5 - 2.0 * order.index(task) / max(len(order) - 1, 1)
 
 
-UNIT_RANGE = (-0.05, 1.05)
-"""The y range of the 0-1 plots: a margin, so that a curve at 0 or 1 is not drawn on the edge."""
 
 
 def tiles(views: Sequence[Any], columns: int = 3, name: str | None = None) -> Any:
@@ -661,8 +660,6 @@ def _optimize(path: Path, timeout: float) -> bool:
     """Rewrite `path` with ``rerun rrd optimize`` through a temporary file that replaces it only
     when the rewrite ended its stream; True if replaced."""
     import subprocess
-
-    from mtirl.review import _rerun
 
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:

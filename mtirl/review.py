@@ -29,6 +29,9 @@ ALGO_COLOURS = ((31, 119, 180), (214, 39, 40), (44, 160, 44), (255, 127, 14), (1
                 (140, 86, 75), (227, 119, 194), (23, 190, 207))
 """One colour per algorithm of a comparison, in the order the algorithms are listed."""
 COMPARISON = "compare.rrd"
+UNIT_RANGE = (-0.05, 1.05)
+"""The y range of every 0-1 plot (here and in a run's recording, :mod:`mtirl.record`): a
+margin, so that a curve at 0 or 1 is not drawn on the edge."""
 
 
 def find_recordings(folder: Path) -> list[Path]:
@@ -166,8 +169,6 @@ def write_comparison(folder: Path, out: Path | None = None) -> Path:
     rec = rr.RecordingStream("mtirl-compare", recording_id=str(uuid.uuid4()))
     tabs: list[Any] = []
     seed_tabs: list[Any] = []
-    from mtirl.record import UNIT_RANGE
-
     axis = rrb.ScalarAxis(range=UNIT_RANGE)
     for suite, tasks in sorted(table.items()):
         views, seed_views = [], []

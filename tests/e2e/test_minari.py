@@ -212,7 +212,7 @@ def test_a_goal_conditioned_pointmaze_dataset_trains_maze2_through_the_goal_map(
     assert (tmp_path / "maze2" / "bc" / "seed0" / "metrics.jsonl").read_text().count("\n") == 3
 
 
-def test_bad_minari_input_is_assert_one_line(tmp_path, monkeypatch):
+def test_bad_minari_input_is_one_line(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     run = ["run", "--iterations", "1", "--out", str(tmp_path / "runs"), "--set", "run.sinks="]
     assert_one_line(cli(*run, "--set", "run.demo_file=minari:nope/none-v0"), 2, "not among the local")
