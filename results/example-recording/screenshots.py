@@ -19,6 +19,7 @@ the screenshot (e.g. to select the other recording in the left panel).
 from __future__ import annotations
 
 import argparse
+import shutil
 import socket
 import subprocess
 import sys
@@ -52,13 +53,13 @@ def capture(driver) -> bytes:
     10-s deadline."""
     from selenium.common.exceptions import TimeoutException
 
-    for attempt in range(5):
+    for attempt in range(8):
         try:
             return driver.get_screenshot_as_png()
         except TimeoutException:
-            if attempt == 4:
+            if attempt == 7:
                 raise
-            time.sleep(5)
+            time.sleep(10)
     raise AssertionError("unreachable")
 
 
@@ -106,7 +107,9 @@ def shoot(name: str, files: list[Path], out: Path, wait: float | None, size: tup
         for flag in CHROMIUM_FLAGS:
             options.add_argument(flag)
         options.add_argument(f"--window-size={size[0]},{size[1]}")
-        driver = webdriver.Chrome(options=options)
+        local = shutil.which("chromedriver")  # the system's, not one fetched from the network
+        service = webdriver.ChromeService(executable_path=local) if local else None
+        driver = webdriver.Chrome(options=options, service=service)
         try:
             opened = time.time()
             driver.get(web_url(port, web_port))
