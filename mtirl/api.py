@@ -33,9 +33,15 @@ class TaskSpec:
     name: str
     """Short identifier, used in metric keys (``eval/<name>/success``)."""
     index: int
-    """Position in the suite's task list; the task one-hot has a 1 here."""
+    """Position in the suite's task list (training tasks first, then the held-out ones); the
+    task one-hot has a 1 here."""
     color: tuple[int, int, int]
     """RGB used to draw the task everywhere (recordings, plots)."""
+    descriptor: tuple[float, ...] | None = None
+    """The task described as numbers (a goal's coordinates, an angle's cosine and sine), for a
+    suite that is a family of tasks: algorithms are then given it as the context c instead of
+    the one-hot, and a task never trained on has a meaningful c. Every task of a suite has one,
+    of one length, or none does."""
 
 
 def register_task_envs(prefix: str, tasks: tuple[TaskSpec, ...], entry_point: Any) -> list[str]:
@@ -65,19 +71,53 @@ class SuiteSpec:
     network inputs many times. Networks built by :func:`mtirl.nets.mlp` then evaluate each
     distinct input row once per pass (:class:`mtirl.nets.UniqueRowsMLP`; the run's
     ``run.unique_rows`` turns that off)."""
+    held_out: tuple[TaskSpec, ...] = ()
+    """Tasks of a descriptor suite that are never demonstrated nor trained on, only evaluated
+    (their indices continue after the training tasks'; :meth:`Suite.make_held_out_env` runs
+    them). Empty for every one-hot suite."""
 
     def __post_init__(self) -> None:
         if not self.tasks:
             raise ValueError("a suite needs at least one task")
-        for i, task in enumerate(self.tasks):
+        for i, task in enumerate(self.tasks + self.held_out):
             if task.index != i:
                 raise ValueError(f"task {task.name!r} has index {task.index}, expected {i}")
+        names = [t.name for t in self.tasks + self.held_out]
+        if len(set(names)) != len(names):
+            raise ValueError(f"task names repeat: {names}")
+        lengths = {None if t.descriptor is None else len(t.descriptor)
+                   for t in self.tasks + self.held_out}
+        if len(lengths) != 1 or 0 in lengths:
+            raise ValueError("every task needs a descriptor of one length, or none may have one")
+        if self.held_out and None in lengths:
+            raise ValueError("held-out tasks need descriptors: a one-hot cannot name a new task")
         if len(self.observation_space.shape) != 1:
             raise ValueError(f"observations must be flat vectors, got {self.observation_space.shape}")
 
     @property
     def n_tasks(self) -> int:
+        """The training tasks (held-out ones not counted)."""
         return len(self.tasks)
+
+    @property
+    def has_descriptors(self) -> bool:
+        """The tasks are described by :attr:`TaskSpec.descriptor` (a task family)."""
+        return self.tasks[0].descriptor is not None
+
+    @property
+    def context_dim(self) -> int:
+        """Width of the task context c: the descriptor's length, or the number of tasks (one-hot)."""
+        descriptor = self.tasks[0].descriptor
+        return len(descriptor) if descriptor is not None else self.n_tasks
+
+    def contexts(self, task: torch.Tensor) -> torch.Tensor:
+        """The task context c [B, context_dim] (float32) of task indices [B]: the one-hot of the
+        training tasks, or each task's descriptor (held-out tasks included)."""
+        if not self.has_descriptors:
+            return torch.nn.functional.one_hot(task, self.n_tasks).to(torch.float32)
+        table = torch.tensor([t.descriptor for t in self.tasks + self.held_out],
+                             dtype=torch.float32)
+        return table[task]
 
     @property
     def discrete(self) -> bool:
@@ -95,7 +135,7 @@ class SuiteSpec:
         return int(np.prod(self.action_space.shape))
 
     def task(self, name: str) -> TaskSpec:
-        for t in self.tasks:
+        for t in self.tasks + self.held_out:
             if t.name == name:
                 return t
         raise KeyError(f"no task {name!r} in suite {self.name!r}")
@@ -467,6 +507,12 @@ class Suite(abc.ABC):
         other suites it is optional. Rewards are the suite's true reward.
         """
 
+    def make_held_out_env(self, envs_per_task: int, seed: int) -> gym.vector.VectorEnv | None:
+        """The held-out tasks (:attr:`SuiteSpec.held_out`) as :meth:`make_env` gives the training
+        ones: ``envs_per_task`` slots of each, ``task_ids`` their indices (after the training
+        tasks'). None (the default) for suites without held-out tasks."""
+        return None
+
     @abc.abstractmethod
     def expert(self) -> Policy:
         """The demonstrator: acts for any task, given the task one-hot as context."""
@@ -593,6 +639,10 @@ class Algorithm(abc.ABC):
     """Keys of a suite's ``algo_defaults`` that do not apply to this algorithm although its config
     has them (InfoGAIL declines ``generator.init``: a warm start clones the demonstrations
     under their task's context, and InfoGAIL is given no task labels). ``--set`` still sets them."""
+    takes_descriptors: ClassVar[bool] = False
+    """True for methods that take the context c as given, so that a new task's descriptor can be
+    handed to them (S-GAIL, cGAIL, BC). The runner refuses the others (one model per task, latent
+    codes) on suites whose tasks have descriptors, in one line; a matrix marks them unsupported."""
     n_codes: int | None = None
     """Latent-code methods (InfoGAIL) set the number of codes K. Their :meth:`context` draws codes
     for collection, and evaluation runs every code (:meth:`code_context`) on every task and
@@ -622,8 +672,9 @@ class Algorithm(abc.ABC):
         """The current generator."""
 
     def context(self, task: torch.Tensor) -> torch.Tensor:
-        """The context vector c given to the policy for episodes of these tasks (default: one-hot)."""
-        return torch.nn.functional.one_hot(task, self.spec.n_tasks).to(torch.float32)
+        """The context vector c given to the policy for episodes of these tasks (default: the
+        suite's, :meth:`SuiteSpec.contexts`: one-hot, or the tasks' descriptors)."""
+        return self.spec.contexts(task)
 
     @abc.abstractmethod
     def reward(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor,

@@ -371,6 +371,17 @@ def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None
                       f"{f['success_all_starts']:.1%}" if "success_all_starts" in f else "-",
                       f"{f['return']:.2f}", "ok" if _at_bar(summary, n) else "[red]below[/]")
     console.print(table)
+    held_out = summary.get("held_out") or {}
+    if held_out:  # tasks never trained on: not part of the bar
+        table = Table("held-out task", "greedy", "sampled", "true return",
+                      title="held-out tasks (never demonstrated; not part of the bar)",
+                      title_justify="left")
+        for n, f in held_out.items():
+            if "success" in f:
+                table.add_row(n, f"{round(f['success'] * trials)}/{trials}",
+                              f"{round(f['success_sampled'] * trials)}/{trials}",
+                              f"{f['return']:.2f}")
+        console.print(table)
     print_reward_table(summary, names)
     fb = summary["first_bar"]
     if fb:
@@ -550,7 +561,7 @@ def matrix(
 
     state = {c.label: "queued" for c in cells}
     colours = {"queued": "dim", "running": "yellow", "complete": "green", "skipped": "cyan",
-               "busy": "magenta", "differs": "yellow",
+               "busy": "magenta", "differs": "yellow", "unsupported": "dim",
                "failed": "red"}
 
     def counts_line() -> str:
@@ -559,6 +570,7 @@ def matrix(
                 f"({counts['skipped']} skipped) · [yellow]{counts['running']} running[/] · "
                 f"[red]{counts['failed']} failed[/] · "
                 + (f"[magenta]{counts['busy']} running elsewhere[/] · " if counts["busy"] else "")
+                + (f"{counts['unsupported']} unsupported · " if counts["unsupported"] else "")
                 + pool.description)
 
     def view() -> Group:
@@ -580,7 +592,7 @@ def matrix(
             if live_view:
                 live.update(view())
             elif kind != "start":
-                done = sum(v in ("complete", "skipped", "failed", "busy", "differs")
+                done = sum(v in ("complete", "skipped", "failed", "busy", "differs", "unsupported")
                            for v in state.values())
                 console.print(f"{done}/{len(cells)} {kind} {cell.label}", highlight=False,
                               markup=False, soft_wrap=True)
@@ -614,6 +626,9 @@ def matrix(
     differs = [r for r in results if r["status"] == "differs"]
     for r in differs:
         err_console.print(f"[yellow]left alone[/] {r['cell']}: {r['note']}", soft_wrap=True)
+    for r in results:
+        if r["status"] == "unsupported":  # skipped, not failed: the method cannot take the suite
+            err_console.print(f"unsupported {r['cell']}: {r['note']}", soft_wrap=True)
     console.print(f"matrix folder: {out}  (tables and curves: mtirl report {out})", soft_wrap=True)
     if failed:
         raise typer.Exit(1)

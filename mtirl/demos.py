@@ -48,7 +48,7 @@ def make_demos(suite: Suite, per_task: int, seed: int, terminal: TerminalMode,
     env = suite.make_env(per_task, seed)
     try:
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-        context = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
+        context = suite.spec.contexts(task)
         return collect(env, suite.expert(), context, horizon=suite.spec.horizon, terminal=terminal,
                        deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed,
                        ends=ends)

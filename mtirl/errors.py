@@ -26,6 +26,11 @@ class ConfigError(MtirlError, ValueError):
     """An unknown, ill-typed or out-of-range configuration value."""
 
 
+class UnsupportedError(ConfigError):
+    """An algorithm that cannot run on this suite (a per-task or latent-code method on a suite
+    whose tasks are described by descriptors); a matrix marks such cells unsupported."""
+
+
 class BatchShapeError(MtirlError, ValueError):
     """A batch whose arrays disagree in shape or dtype."""
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mtirl.api import Algorithm, Policy, Suite
+from mtirl.api import Algorithm, Policy, Suite, TaskSpec
 from mtirl.eval_setup import EvalSetup, Evaluator, due, task_context
 from mtirl.rollout import collect
 from mtirl.sinks import Sink
@@ -53,9 +53,12 @@ class Evaluation:
 
 
 def _evaluate_contexts(suite: Suite, policy: Policy, context_fn, env, all_env, all_options,
-                       terminal: str, generator: torch.Generator, seed: int):
-    """Greedy and sampled episodes under the contexts context_fn(task) gives."""
+                       terminal: str, generator: torch.Generator, seed: int,
+                       tasks: tuple[TaskSpec, ...] | None = None):
+    """Greedy and sampled episodes under the contexts context_fn(task) gives, reported for
+    `tasks` (default: the suite's training tasks)."""
     spec = suite.spec
+    tasks = spec.tasks if tasks is None else tasks
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
     metrics: dict[str, float] = {}
     steps: list[np.ndarray] = []
@@ -63,7 +66,7 @@ def _evaluate_contexts(suite: Suite, policy: Policy, context_fn, env, all_env, a
         batch = collect(env, policy, context_fn(task), horizon=spec.horizon, terminal=terminal,
                         deterministic=deterministic, generator=generator, seed=seed,
                         positions=steps if deterministic else None)
-        for t in spec.tasks:
+        for t in tasks:
             mask = batch.task == t.index
             metrics[f"eval/{t.name}/success{suffix}"] = batch.success[mask].float().mean().item()
             metrics[f"eval/{t.name}/return{suffix}"] = batch.reward[:, mask].sum(0).mean().item()
@@ -71,7 +74,7 @@ def _evaluate_contexts(suite: Suite, policy: Policy, context_fn, env, all_env, a
             greedy, positions = batch, (np.stack(steps) if steps else None)
             extra = suite.episode_metrics(positions, batch.length.numpy(), batch.task.numpy())
             for name, values in extra.items():
-                for t in spec.tasks:
+                for t in tasks:
                     mask = batch.task.numpy() == t.index
                     metrics[f"eval/{t.name}/{name}"] = float(np.mean(values[mask]))
     if all_env is not None:
@@ -79,7 +82,7 @@ def _evaluate_contexts(suite: Suite, policy: Policy, context_fn, env, all_env, a
         batch = collect(all_env, policy, context_fn(task_all), horizon=spec.horizon,
                         terminal=terminal, deterministic=True, generator=generator,
                         options=all_options)
-        for t in spec.tasks:
+        for t in tasks:
             mask = batch.task == t.index
             metrics[f"eval/{t.name}/success_all_starts"] = batch.success[mask].float().mean().item()
     return metrics, greedy, positions
@@ -196,6 +199,36 @@ class RolloutEvaluation:
                 env.close()
 
 
+class HeldOutEvaluation:
+    """The held-out tasks of a descriptor suite (:attr:`~mtirl.api.SuiteSpec.held_out`), evaluated
+    as the training tasks are, at the same iterations: ``eval_trials`` greedy and sampled
+    episodes each, under each task's own descriptor as c, reported as ``eval/<task>/...``. They
+    are not part of the success bar. Its sampled actions come from a generator of its own,
+    seeded per iteration, so that the training tasks' evaluation draws the same whether or not a
+    suite has held-out tasks (and a resumed run draws the same)."""
+
+    def __init__(self, setup: EvalSetup) -> None:
+        self.setup = setup
+        self.env = setup.suite.make_held_out_env(setup.run.eval_trials, setup.seed + 2_000_003)
+        if self.env is None:
+            raise ValueError(f"suite {setup.suite.spec.name} names held-out tasks but its "
+                             "make_held_out_env gives no environment")
+
+    def on_iteration(self, state: LoopState, algo: Algorithm, sink: Sink) -> dict[str, float]:
+        setup, it = self.setup, state.iteration
+        if not setup.due(setup.run.eval_every, it):
+            return {}
+        seed = setup.eval_seed + it
+        metrics, _, _ = _evaluate_contexts(
+            setup.suite, algo.policy(), algo.context, self.env, None, None, setup.run.terminal,
+            torch.Generator().manual_seed(seed + 7_919), seed, tasks=setup.suite.spec.held_out)
+        state.final_eval = {**(state.final_eval or {}), **metrics}
+        return metrics
+
+    def close(self) -> None:
+        self.env.close()
+
+
 class SuccessBar:
     """Tracks when every task first reaches ``success_bar`` and first holds it ``bar_hold``
     evaluations in a row (``state.first_bar``, ``state.bar_held``); adds no metrics."""
@@ -274,7 +307,10 @@ class RenderedEpisodes:
 def evaluators(setup: EvalSetup, algo: Algorithm) -> list[Evaluator]:
     """The run's evaluators in the order they run: the built-ins that apply (by the declared
     capabilities), then the suite's own, then the algorithm's own."""
-    out: list[Evaluator] = [RolloutEvaluation(setup), SuccessBar(setup)]
+    out: list[Evaluator] = [RolloutEvaluation(setup)]
+    if setup.suite.spec.held_out:
+        out.append(HeldOutEvaluation(setup))
+    out.append(SuccessBar(setup))
     if algo.has_value and setup.suite.value_map() is not None:
         out.append(ValueMaps(setup))
     if setup.suite.can_render:

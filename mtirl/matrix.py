@@ -44,11 +44,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from mtirl.errors import ConfigError, MtirlError
+from mtirl.errors import ConfigError, MtirlError, UnsupportedError
 from mtirl.lock import LOCK_NAME, RunLock, RunLockedError
 from mtirl.signals import StopFlag
 
-STATUSES = ("complete", "skipped", "failed", "busy", "differs", "interrupted")
+STATUSES = ("complete", "skipped", "failed", "busy", "differs", "interrupted", "unsupported")
 """What :func:`run_cell` reports: ``busy`` = another process holds the cell's folder;
 ``differs`` = the folder holds a run of another configuration, left alone (``--force``
 replaces it); ``interrupted`` = a signal stopped the cell at an iteration boundary, with its
@@ -258,6 +258,8 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         return {"cell": cell.label, "status": "complete", "summary": summary}
     except RunLockedError as exc:
         return _busy(cell, exc)
+    except UnsupportedError as exc:  # refused before its folder is touched: nothing to record
+        return {"cell": cell.label, "status": "unsupported", "note": str(exc)}
     except Interrupted as exc:  # checkpointed at an iteration boundary: a re-run resumes it
         return {"cell": cell.label, "status": "interrupted", "signum": exc.signum,
                 "note": f"stopped by {exc}, checkpoint written"}

@@ -178,7 +178,7 @@ def _random_returns(suite: Suite, per_task: int, seed: int, terminal: str) -> to
     env = suite.make_env(per_task, seed)
     try:
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-        context = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
+        context = suite.spec.contexts(task)
         batch = collect(env, _RandomPolicy(suite), context, horizon=suite.spec.horizon,
                         terminal=terminal, deterministic=False,  # type: ignore[arg-type]
                         generator=torch.Generator().manual_seed(seed), seed=seed)

@@ -85,6 +85,8 @@ def series_width(spec: SuiteSpec, task: str) -> float:
     1.5 for the last, which the viewer draws on top; where the tasks' curves coincide (all at 0,
     all at 1) every task's colour still shows, as nested lines."""
     order = task_order(spec)
+    if task not in order:  # a held-out task: drawn apart, on its own tab
+        return 1.5
     return 3.5 - 2.0 * order.index(task) / max(len(order) - 1, 1)
 
 
@@ -160,13 +162,17 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     """
     units = {"time/wall": "s", **(units or {})}
     names = task_order(spec)
+    held = {t.name for t in spec.held_out}
     evals: dict[str, list[str]] = {}  # quantity -> its per-task entities
+    held_evals: dict[str, list[str]] = {}  # the same for the held-out tasks
     train_success: list[str] = []
     training: list[str] = []
     for key in metric_keys:
         parts = key.split("/")
         if len(parts) == 3 and parts[0] == "eval" and parts[1] in names:
             evals.setdefault(parts[2], []).append(key)
+        elif len(parts) == 3 and parts[0] == "eval" and parts[1] in held:
+            held_evals.setdefault(parts[2], []).append(key)
         elif len(parts) == 3 and parts[0] == "train" and parts[1] in names and parts[2] == "success":
             train_success.append(key)
         else:
@@ -203,6 +209,15 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
             for n, it in shown]))
         shares.append(2.0)
     tabs: list[Any] = [rrb.Vertical(*overview, row_shares=shares, name="overview")]
+    if held_evals:  # tasks never trained on, drawn apart from the training ones
+        first = _series(held_evals.get("success", []), "held-out tasks: greedy success",
+                        unit_range=True)
+        rest = [_series(paths, "held-out: " + _title(q, units), unit_range=q in SUCCESS_KEYS,
+                        legend=False)
+                for q, paths in held_evals.items() if q != "success"]
+        tabs.append(rrb.Horizontal(first, tiles(rest, columns=2), column_shares=[3.0, 2.0],
+                                   name="held-out tasks") if rest else
+                    rrb.Horizontal(first, name="held-out tasks"))
     if training or train_success:
         views = ([_series(train_success, "training success", unit_range=True)]
                  if train_success else [])
@@ -397,7 +412,7 @@ class Recorder:
         """Static series styling of a new metric: the task's colour and name for per-task
         quantities, a palette colour for the others."""
         parts = key.split("/")
-        tasks = {t.name: t for t in self.spec.tasks}
+        tasks = {t.name: t for t in self.spec.tasks + self.spec.held_out}
         control = _control_of(parts[2]) if len(parts) == 3 else None
         if len(parts) == 3 and parts[0] == "eval" and parts[1] in tasks and control:
             # a control beside the method's line: the task's colour faded for the method's own

@@ -37,7 +37,7 @@ from mtirl.api import (
 )
 from mtirl.config import apply_overrides, build_config, field_names, to_dict
 from mtirl.demos import get_demos, load_demos, validate_demos
-from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError
+from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError, UnsupportedError
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
 from mtirl.fileio import atomic_write, atomic_write_text
 from mtirl.lock import RunLock
@@ -408,9 +408,15 @@ def execute(run_spec: RunSpec, out: Path, *, force: bool = False, resume: bool =
     path = run_dir(out, run_spec)
     # Everything that can refuse bad input does so before the run folder is touched.
     suite = registry.load_suite(run_spec.suite)(run_spec.suite_config)
-    if registry.load_algorithm(run_spec.algo).requires_tabular and suite.tabular() is None:
+    algo_cls = registry.load_algorithm(run_spec.algo)
+    if algo_cls.requires_tabular and suite.tabular() is None:
         raise ConfigError(f"{run_spec.algo} needs a suite with a tabular MDP (Suite.tabular); "
                           f"{run_spec.suite} has none")
+    if suite.spec.has_descriptors and not algo_cls.takes_descriptors:
+        raise UnsupportedError(
+            f"{run_spec.algo} cannot run on {run_spec.suite}: its tasks are described by "
+            "descriptors (new tasks among them), and this method keeps one model per task or "
+            "latent codes instead of taking the task as given")
     check_memory(suite.spec, run_spec.run)
     demos, demo_file = _demonstrations(run_spec.run, suite)
     with RunLock(path):
@@ -598,4 +604,6 @@ class Training:
             "first_bar": state.first_bar, "bar_held": state.bar_held, "bar_hold": run.bar_hold,
             "demos": str(self.demo_file), "run_dir": str(self.path),
             "recording": str(self.path / "recording.rrd"), "recording_segments": state.segments,
-        }
+        } | ({"held_out": {t.name: {k.split("/")[-1]: v for k, v in final.items()
+                                    if k.startswith(f"eval/{t.name}/")}
+                           for t in self.suite.spec.held_out}} if self.suite.spec.held_out else {})

@@ -112,7 +112,7 @@ def expert_rollouts(suite: Suite, envs_per_task: int, seed: int) -> Any:
     env = suite.make_env(envs_per_task, seed)
     try:
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-        ctx = torch.nn.functional.one_hot(task, suite.spec.n_tasks).to(torch.float32)
+        ctx = suite.spec.contexts(task)
         return collect(env, suite.expert(), ctx, horizon=suite.spec.horizon, terminal="absorbing",
                        deterministic=True, generator=None, seed=seed)
     finally:
@@ -238,7 +238,7 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
     def expert() -> str:
         env = s.make_env(max(envs_per_task, 10), seed)
         task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-        ctx = torch.nn.functional.one_hot(task, spec.n_tasks).to(torch.float32)
+        ctx = spec.contexts(task)
         batch = collect(env, s.expert(), ctx, horizon=spec.horizon, terminal="absorbing",
                         deterministic=False, generator=torch.Generator().manual_seed(seed), seed=seed)
         rates = [batch.success[batch.task == t.index].float().mean().item() for t in spec.tasks]
@@ -249,6 +249,48 @@ def check_suite(suite: type[Suite] | str, *, envs_per_task: int = 3, seed: int =
         return ", ".join(f"{t.name} {r:.0%}" for t, r in zip(spec.tasks, rates))
 
     checks.run("the expert achieves every task", expert)
+
+    def descriptors() -> str:
+        if not spec.has_descriptors:
+            _require(not spec.held_out, "held-out tasks need descriptors")
+            return "one-hot tasks"
+        every = spec.tasks + spec.held_out
+        ctx = spec.contexts(torch.arange(len(every)))
+        _require(ctx.dtype == torch.float32 and ctx.shape == (len(every), spec.context_dim),
+                 f"contexts of all {len(every)} tasks: {tuple(ctx.shape)} {ctx.dtype}, expected "
+                 f"({len(every)}, {spec.context_dim}) float32")
+        _require(bool(torch.isfinite(ctx).all()), "a descriptor holds NaN or infinity")
+        _require(len({tuple(r) for r in ctx.tolist()}) == len(every),
+                 "two tasks share one descriptor: c could not tell them apart")
+        if not spec.held_out:
+            return f"{len(every)} tasks, descriptors of {spec.context_dim}; no held-out tasks"
+        k = max(envs_per_task, 10)
+        env = s.make_held_out_env(k, seed)
+        _require(isinstance(env, gym.vector.VectorEnv),
+                 "make_held_out_env must return a gymnasium VectorEnv for the held-out tasks")
+        ids = np.asarray(getattr(env, "task_ids", []))
+        held = {t.index for t in spec.held_out}
+        _require(ids.shape == (k * len(held),) and set(ids.tolist()) == held,
+                 f"held-out env task_ids {sorted(set(ids.tolist()))}, expected {sorted(held)} "
+                 f"x {k}")
+        task = torch.as_tensor(ids, dtype=torch.int64)
+        batch = collect(env, s.expert(), spec.contexts(task), horizon=spec.horizon,
+                        terminal="absorbing", deterministic=False,
+                        generator=torch.Generator().manual_seed(seed), seed=seed)
+        env.close()
+        _require(tuple(batch.obs.shape[-1:]) == (spec.obs_dim,) and batch.obs.dtype == torch.float32,
+                 f"held-out observations {tuple(batch.obs.shape)} {batch.obs.dtype}")
+        rates = {t.name: batch.success[batch.task == t.index].float().mean().item()
+                 for t in spec.held_out}
+        worst = min(rates, key=rates.get)
+        _require(rates[worst] >= min_expert_success,
+                 f"the expert on held-out task {worst}: {rates[worst]:.0%}, below "
+                 f"{min_expert_success:.0%}")
+        return (f"{len(spec.held_out)} held-out tasks reset and step; the expert given their "
+                f"descriptors: worst {worst} {rates[worst]:.0%}")
+
+    checks.run("descriptors name every task; held-out tasks reset, step and are reachable",
+               descriptors)
 
     def extras() -> str:
         vm = s.value_map()

@@ -21,6 +21,7 @@ class BC(Algorithm):
     """Behaviour cloning of the task-conditioned policy."""
 
     Config = BCConfig
+    takes_descriptors = True
     uses_rollouts = False
     learns_reward = False
 
@@ -28,7 +29,7 @@ class BC(Algorithm):
         super().__init__(setup, config or BCConfig())
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(setup.seed)
-            self.pi = make_policy(self.spec, self.spec.n_tasks, self.config.hidden)
+            self.pi = make_policy(self.spec, self.spec.context_dim, self.config.hidden)
         self.opt = Adam(self.pi.parameters(), lr=self.config.lr)
 
     def update(self, expert: Trajectories, generated: Trajectories | None) -> dict[str, float]:

@@ -20,10 +20,11 @@ class CGAIL(AdversarialImitation):
     """Conditional GAIL: task-conditioned unstructured discriminator and policy."""
 
     Config = CGAILConfig
+    takes_descriptors = True
     disc_uses_context = True
 
     def __init__(self, setup: AlgorithmContext, config: CGAILConfig | None = None) -> None:
-        super().__init__(setup, config or CGAILConfig(), context_dim=setup.spec.n_tasks)
+        super().__init__(setup, config or CGAILConfig(), context_dim=setup.spec.context_dim)
 
     def logit(self, f, steps, log_pi):
         return f

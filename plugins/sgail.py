@@ -43,10 +43,11 @@ class SGAIL(EntropyCoefficient, AdversarialImitation):
     """S-GAIL: task-conditioned AIRL discriminator with the entropy-regularisation coefficient."""
 
     Config = SGAILConfig
+    takes_descriptors = True
     disc_uses_context = True
 
     def __init__(self, setup: AlgorithmContext, config: SGAILConfig | None = None) -> None:
-        super().__init__(setup, config or SGAILConfig(), context_dim=setup.spec.n_tasks)
+        super().__init__(setup, config or SGAILConfig(), context_dim=setup.spec.context_dim)
 
     def logit(self, f: torch.Tensor, steps: Steps, log_pi: torch.Tensor) -> torch.Tensor:
         # log D - log(1 - D) = f - log pi

@@ -137,16 +137,18 @@ class Reacher2Env(ReacherEnv):
 
     def __init__(self, task: int = 0, horizon: int = 50, success_radius: float = 0.02,
                  theta1_range: tuple[float, float] = THETA1_RANGE,
-                 velocity_scale: float = VELOCITY_SCALE, **kwargs: Any) -> None:
+                 velocity_scale: float = VELOCITY_SCALE, *, target: Any = None,
+                 rgba: Any = None, **kwargs: Any) -> None:
+        """`target` (xy) and `rgba` replace the task's own (reacher-ring's targets)."""
         self.velocity_scale = float(velocity_scale)
         super().__init__(**kwargs)
         self.task = int(task)
-        self.target = TARGETS[self.task].copy()
+        self.target = (TARGETS[self.task] if target is None else np.asarray(target, float)).copy()
         self.horizon = int(horizon)
         self.success_radius = float(success_radius)
         self.theta1_range = tuple(theta1_range)
         target = self.model.geom("target").id
-        self.model.geom_rgba[target] = RGBA[self.task]
+        self.model.geom_rgba[target] = RGBA[self.task] if rgba is None else rgba
         if kwargs.get("render_mode") is not None:
             # Drawn only (the target has no contacts): a translucent disc of the success radius
             # above the arm, so that it stays visible and the fingertip shows through it.
@@ -236,7 +238,9 @@ class Reacher2VectorEnv(MujocoVectorEnv):
 
     def __init__(self, task_ids: np.ndarray, *, horizon: int, success_radius: float,
                  theta1_range: tuple[float, float], velocity_scale: float,
-                 threads: int = 0, stepping: str = "threads") -> None:
+                 threads: int = 0, stepping: str = "threads",
+                 targets: np.ndarray | None = None) -> None:
+        """`targets` [tasks, 2]: each task index's target (default reacher2's two)."""
         super().__init__(task_ids, OBS_DIM, 2)
         n = self.num_envs
         self.horizon, self.success_radius = int(horizon), float(success_radius)
@@ -248,7 +252,7 @@ class Reacher2VectorEnv(MujocoVectorEnv):
         tip, target = template._tip_body, template._target_body
         template.close()
         self.batch = make_batch(self.model, n, (tip, target), threads, stepping)
-        self._targets = TARGETS[self.task_ids]
+        self._targets = (TARGETS if targets is None else np.asarray(targets))[self.task_ids]
         self._t = 0
 
     def _obs(self) -> np.ndarray:
@@ -337,13 +341,16 @@ class IKExpert:
                  velocity_scale: float = VELOCITY_SCALE) -> None:
         self.kp, self.kd, self.velocity_scale = kp, kd, velocity_scale
 
+    def target(self, context: torch.Tensor) -> np.ndarray:
+        """The target [N, 2] each context names (reacher2: the one-hot's task)."""
+        return TARGETS[context.argmax(-1).numpy()]
+
     def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
             generator: torch.Generator | None = None) -> torch.Tensor:
         o = obs.numpy().astype(np.float64)
         q = np.arctan2(o[:, 2:4], o[:, 0:2])
         qdot = o[:, 4:6] / self.velocity_scale
-        target = TARGETS[context.argmax(-1).numpy()]
-        goal = inverse_kinematics(target, q)
+        goal = inverse_kinematics(self.target(context), q)
         err = goal - q
         err[:, 0] = wrap(err[:, 0])
         action = np.clip(self.kp * err - self.kd * qdot, -1.0, 1.0)

@@ -59,6 +59,22 @@ class Reacher2Config:
 
 
 @dataclass(frozen=True)
+class ReacherRingConfig(Reacher2Config):
+    """Settings of the reacher-ring suite (reacher2's arm, targets on a circle)."""
+
+    train_tasks: int = param(8, "training target angles (each a task with demonstrations), evenly "
+                             "spaced over the arc", ge=1, le=360)
+    arc: float = param(360.0, "degrees of the circle the training angles span, centred on 0 "
+                       "(360: the whole circle, every held-out angle between two training ones; "
+                       "less: the held-out angles outside the arc test extrapolation)",
+                       gt=0.0, le=360.0)
+    held_out: int = param(16, "held-out target angles, evaluated only, at (i + 1/2) 360/n "
+                          "degrees", ge=0, le=360)
+    radius: float = param(0.15, "radius of the target circle (m; the fingertip reaches 0.01 to "
+                          "0.21 from the shoulder)", gt=0.02, lt=0.2)
+
+
+@dataclass(frozen=True)
 class MazeConfig:
     """Settings of a PointMaze suite."""
 
