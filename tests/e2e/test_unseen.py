@@ -1,0 +1,160 @@
+"""Task families: a suite whose tasks are described by descriptors (reacher-ring: c = (cos, sin)
+of the target angle) with held-out tasks evaluated as the training ones are, reported apart and
+kept out of the bar; methods that cannot take a new task refused in one line (and marked
+unsupported in a matrix); one-hot suites' contexts exactly as before."""
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from helpers import assert_one_line, cli
+from mtirl_tasks.reacher_ring import ReacherRing, held_out_angles, train_angles
+from mtirl_tasks.settings import ReacherRingConfig
+
+from mtirl.api import SuiteSpec, TaskSpec
+from mtirl.errors import ConfigError
+from mtirl.record import read_tree
+from mtirl.runner import execute, resolve
+from mtirl.testing import check_suite
+
+BOX = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+SHORT = {"run.envs_per_task": "4", "run.eval_trials": "4", "run.eval_every": "2",
+         "run.demos": "3", "suite.horizon": "12", "suite.render_size": "32",
+         "run.render_every": "100"}
+
+
+def spec(tasks, held=()):
+    return SuiteSpec("s", tuple(tasks), BOX, BOX, 5, held_out=tuple(held))
+
+
+def test_a_one_hot_suite_keeps_its_one_hot_context():
+    s = spec([TaskSpec("a", 0, (1, 2, 3)), TaskSpec("b", 1, (1, 2, 3))])
+    task = torch.tensor([1, 0, 1])
+    assert not s.has_descriptors and s.context_dim == 2
+    assert torch.equal(s.contexts(task), torch.nn.functional.one_hot(task, 2).to(torch.float32))
+
+
+def test_descriptors_must_be_whole_and_held_out_tasks_need_them():
+    with pytest.raises(ValueError, match="descriptor of one length"):
+        spec([TaskSpec("a", 0, (1, 2, 3), (1.0, 0.0)), TaskSpec("b", 1, (1, 2, 3))])
+    with pytest.raises(ValueError, match="one length"):
+        spec([TaskSpec("a", 0, (1, 2, 3), (1.0, 0.0)), TaskSpec("b", 1, (1, 2, 3), (1.0,))])
+    with pytest.raises(ValueError, match="held-out tasks need descriptors"):
+        spec([TaskSpec("a", 0, (1, 2, 3))], [TaskSpec("h", 1, (1, 2, 3))])
+    with pytest.raises(ValueError, match="repeat"):
+        spec([TaskSpec("a", 0, (1, 2, 3), (1.0,))], [TaskSpec("a", 1, (1, 2, 3), (2.0,))])
+    with pytest.raises(ValueError, match="index 0, expected 1"):
+        spec([TaskSpec("a", 0, (1, 2, 3), (1.0,))], [TaskSpec("h", 0, (1, 2, 3), (2.0,))])
+    s = spec([TaskSpec("a", 0, (1, 2, 3), (1.0, 0.0))], [TaskSpec("h", 1, (1, 2, 3), (0.0, 1.0))])
+    assert s.context_dim == 2 and s.task("h").index == 1
+    assert torch.equal(s.contexts(torch.tensor([1, 0])), torch.tensor([[0.0, 1.0], [1.0, 0.0]]))
+
+
+@pytest.mark.parametrize("k", [2, 4, 8, 16])
+def test_every_held_out_angle_lies_between_two_training_angles(k):
+    train, held = train_angles(k, 360.0), held_out_angles(16)
+    assert len(train) == k and len(held) == 16
+    gaps = np.abs(((held[:, None] - train[None] + 180) % 360) - 180)
+    assert gaps.min() > 1.0  # never a training angle
+    assert (gaps.min(1) <= 180.0 / k + 1e-9).all()  # within half a spacing of one: interpolation
+    suite = ReacherRing(ReacherRingConfig(train_tasks=k))
+    assert [t.index for t in suite.spec.held_out] == list(range(k, k + 16))
+    np.testing.assert_allclose(np.hypot(*suite.targets.T), 0.15)
+
+
+def test_an_arc_puts_some_held_out_angles_outside_it():
+    train = train_angles(4, 90.0)
+    np.testing.assert_allclose(train, [-45.0, -15.0, 15.0, 45.0])
+    held = held_out_angles(16)
+    outside = np.abs(((held + 180) % 360) - 180) > 45.0
+    assert 0 < outside.sum() < 16
+
+
+def test_a_held_out_angle_equal_to_a_training_one_is_refused():
+    with pytest.raises(ConfigError, match="also a held-out angle"):
+        ReacherRing(ReacherRingConfig(train_tasks=2, held_out=1))  # both put one at 180
+
+
+def test_check_suite_covers_held_out_tasks():
+    checks = {c.name: c for c in check_suite("reacher-ring", raise_on_failure=False)}
+    held = checks["descriptors name every task; held-out tasks reset, step and are reachable"]
+    assert held.ok and "16 held-out tasks" in held.detail
+
+    class Broken(ReacherRing):  # its held-out env runs the training tasks
+        def make_held_out_env(self, envs_per_task, seed):
+            return self.make_env(envs_per_task, seed)
+
+    checks = {c.name: c for c in check_suite(Broken, raise_on_failure=False)}
+    held = checks["descriptors name every task; held-out tasks reset, step and are reachable"]
+    assert not held.ok and "task_ids" in held.detail
+
+
+@pytest.fixture(scope="module")
+def ring_runs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ring")
+    with_held = execute(resolve("sgail", "reacher-ring", 0, SHORT | {"suite.train_tasks": "2"},
+                                iterations=3), out / "held")
+    without = execute(resolve("sgail", "reacher-ring", 0, SHORT | {"suite.train_tasks": "2",
+                                                                     "suite.held_out": "0"},
+                              iterations=3), out / "none")
+    return out, with_held, without
+
+
+def rows(path):
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def test_held_out_tasks_are_evaluated_and_reported_apart(ring_runs):
+    out, summary, _ = ring_runs
+    names = [f"h{round(a):03d}" for a in held_out_angles(16)]
+    assert set(summary["held_out"]) == set(names)
+    assert set(summary["final"]) == {"t000", "t180"}
+    last = rows(out / "held" / "reacher-ring" / "sgail" / "seed0" / "metrics.jsonl")[-1]
+    for n in names:
+        for q in ("success", "success_sampled", "return", "final_distance", "min_distance"):
+            assert f"eval/{n}/{q}" in last
+        assert summary["held_out"][n]["success"] == last[f"eval/{n}/success"]
+    tree = read_tree(out / "held" / "reacher-ring" / "sgail" / "seed0" / "recording.rrd")
+    tabs = {t.get("name"): t for t in tree["children"]}
+    assert "held-out tasks" in tabs
+
+    def views(node):
+        return [node] if "children" not in node else [v for c in node["children"] for v in views(c)]
+
+    held = {v["name"]: v for v in views(tabs["held-out tasks"])}
+    assert held["held-out tasks: greedy success"]["contents"] == sorted(
+        f"+ /eval/{n}/success" for n in names)
+    overview = [c for v in views(tabs["overview"]) for c in v.get("contents", [])]
+    assert not any(f"/eval/{n}/" in c for n in names for c in overview)  # drawn apart
+
+
+def test_held_out_evaluation_leaves_the_training_tasks_numbers_alone(ring_runs):
+    out, _, _ = ring_runs
+    a = rows(out / "held" / "reacher-ring" / "sgail" / "seed0" / "metrics.jsonl")
+    b = rows(out / "none" / "reacher-ring" / "sgail" / "seed0" / "metrics.jsonl")
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b):
+        assert {k: v for k, v in ra.items() if not k.startswith("eval/h")} == rb
+
+
+def test_a_method_that_cannot_take_a_new_task_is_refused_in_one_line(tmp_path):
+    for algo in ("airl", "infogail"):
+        done = cli("run", "--algo", algo, "--suite", "reacher-ring", "--iterations", "1",
+                   "--out", str(tmp_path))
+        assert_one_line(done, 2, algo, "descriptors")
+    assert not (tmp_path / "reacher-ring").exists()  # nothing was written
+
+
+def test_a_matrix_marks_unsupported_cells_and_runs_the_rest(tmp_path):
+    args = ["matrix", "--algos", "bc,airl", "--suites", "reacher-ring", "--seeds", "0",
+            "--iterations", "1", "--out", str(tmp_path)]
+    for key, value in SHORT.items():
+        args += ["--set", f"{key}={value}"]
+    done = cli(*args, "--set", "suite.train_tasks=2", "--set", "suite.held_out=2")
+    assert done.returncode == 0, done.stderr
+    assert "unsupported reacher-ring/airl/seed0" in done.stderr
+    index = {e["algo"]: e["status"] for e in json.loads((tmp_path / "matrix.json").read_text())}
+    assert index == {"bc": "complete", "airl": "unsupported"}
+    assert not (tmp_path / "reacher-ring" / "airl").exists()
