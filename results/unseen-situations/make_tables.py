@@ -1,0 +1,110 @@
+"""Held-out target angles on reacher-ring, from the run folders results/unseen-situations/run.sh
+fills.
+
+    python results/unseen-situations/make_tables.py RUNS OUT
+
+Writes ``OUT/table.md``: per method, number of training angles K (the label ``<method>-k<K>``)
+and seed, the final greedy success on the training tasks and on the held-out tasks (mean over
+tasks, and the held-out task count at or above 36/40), with the median over seeds of each held-out
+angle; and ``OUT/polar-<method>-k<K>.png``: the median over seeds of each held-out angle's greedy
+success against the angle (a polar plot, radius = success), the training angles marked.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import statistics
+import sys
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+NAME = re.compile(r"(?P<method>.+)-k(?P<k>\d+)$")
+BAR = 36 / 40
+
+
+def angle(task: str) -> float:
+    """``h011`` -> 11 (degrees, as named; the exact angle is (i + 1/2) 360/16)."""
+    return float(task[1:])
+
+
+def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
+    found: dict[tuple[str, int], list[dict]] = {}
+    for path in sorted(runs.glob("**/summary.json")):
+        s = json.loads(path.read_text())
+        m = NAME.match(s.get("label", ""))
+        if s.get("status") != "complete" or m is None or s.get("suite") != "reacher-ring":
+            continue
+        config = json.loads((path.parent / "config.json").read_text())
+        found.setdefault((m["method"], int(m["k"])), []).append({
+            "seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
+            "held": {n: f["success"] for n, f in s["held_out"].items()},
+            "held_final_distance": {n: f.get("final_distance") for n, f in s["held_out"].items()},
+            "first_bar": (s.get("first_bar") or {}).get("iteration"),
+            "iterations": s["iterations"], "wall": s["wall_time"],
+            "arc": config.get("suite_config", {}).get("arc", 360.0)})
+    return found
+
+
+def polar(method: str, k: int, entries: list[dict], out: Path) -> Path:
+    names = sorted(entries[0]["held"], key=angle)
+    median = [statistics.median(e["held"][n] for e in entries) for n in names]
+    theta = np.deg2rad([(i + 0.5) * 360 / len(names) for i in range(len(names))])
+    fig = plt.figure(figsize=(4.6, 4.6))
+    ax = fig.add_subplot(projection="polar")
+    ax.plot(np.append(theta, theta[:1]), np.append(median, median[:1]), "o-", color="tab:blue",
+            label=f"held-out angles (median of {len(entries)} seeds)")
+    train = sorted(angle(n) for n in entries[0]["train"])
+    ax.plot(np.deg2rad(train), np.ones(len(train)), "k^", label="training angles (at 1)")
+    ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, BAR), ":", color="grey",
+            label="36/40")
+    ax.set_ylim(0, 1.05)
+    ax.set_title(f"reacher-ring, {method}, K = {k}: greedy success", fontsize=10)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.32), fontsize=8, frameon=False)
+    fig.tight_layout()
+    path = out / f"polar-{method}-k{k}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(runs: Path, out: Path) -> None:
+    found = collect(runs)
+    if not found:
+        raise SystemExit(f"no complete reacher-ring <method>-k<K> runs under {runs}")
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# reacher-ring: held-out target angles", "",
+             f"From `python results/unseen-situations/make_tables.py {runs} {out}`. Final greedy "
+             "success on 40 random starts per task: the mean over the K training angles and over "
+             "the 16 held-out ones, and how many held-out angles reached 36/40.", "",
+             "| method | K | arc | seed | training tasks | held-out tasks | held-out >= 36/40 | "
+             "first bar (training) | iterations | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for (method, k), entries in sorted(found.items()):
+        for e in sorted(entries, key=lambda e: e["seed"]):
+            held = list(e["held"].values())
+            lines.append(f"| {method} | {k} | {e['arc']:g} | {e['seed']} | "
+                         f"{statistics.mean(e['train'].values()):.2f} | {statistics.mean(held):.2f} | "
+                         f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
+                         f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
+                         f"{e['iterations']} | {e['wall']:.0f} |")
+    lines += ["", "## Each held-out angle (median over seeds, successes out of 40)", ""]
+    for (method, k), entries in sorted(found.items()):
+        names = sorted(entries[0]["held"], key=angle)
+        lines += [f"**{method}, K = {k}** ({len(entries)} seed{'s' * (len(entries) > 1)}): "
+                  + ", ".join(f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
+                              for n in names), ""]
+        polar(method, k, entries, out)
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    print(f"wrote {out / 'table.md'} and {len(found)} polar plots")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        raise SystemExit(__doc__)
+    main(Path(sys.argv[1]), Path(sys.argv[2]))
