@@ -57,10 +57,13 @@ def polar(method: str, k: int, entries: list[dict], out: Path) -> Path:
     theta = np.deg2rad([(i + 0.5) * 360 / len(names) for i in range(len(names))])
     fig = plt.figure(figsize=(4.6, 4.6))
     ax = fig.add_subplot(projection="polar")
+    seeds = f"{len(entries)} seed{'s' * (len(entries) > 1)}"
     ax.plot(np.append(theta, theta[:1]), np.append(median, median[:1]), "o-", color="tab:blue",
-            label=f"held-out angles (median of {len(entries)} seeds)")
-    train = sorted(angle(n) for n in entries[0]["train"])
-    ax.plot(np.deg2rad(train), np.ones(len(train)), "k^", label="training angles (at 1)")
+            label=f"held-out angles (median of {seeds})")
+    train = sorted(entries[0]["train"], key=angle)
+    ax.plot(np.deg2rad([angle(n) for n in train]),
+            [statistics.median(e["train"][n] for e in entries) for n in train], "k^",
+            label="training angles (their success)")
     ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, BAR), ":", color="grey",
             label="36/40")
     ax.set_ylim(0, 1.05)
