@@ -23,7 +23,6 @@ The expert is reacher2's: inverse kinematics to the target the context names, he
 from __future__ import annotations
 
 import colorsys
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +32,7 @@ from mtirl_tasks.reacher2 import (
     OBS_DIM,
     RENDER_CAMERA,
     IKExpert,
+    Reacher2,
     Reacher2Env,
     Reacher2VectorEnv,
 )
@@ -95,16 +95,14 @@ class RingExpert(IKExpert):
         return self.radius * context.numpy().astype(np.float64)[:, :2]
 
 
-class ReacherRing(Suite):
-    """reacher2's arm reaching a target anywhere on a circle (see the module docstring)."""
+class ReacherRing(Reacher2):
+    """reacher2's arm reaching a target anywhere on a circle (see the module docstring); its
+    settings, bar, units, ``_kwargs`` and ``versions`` are reacher2's."""
 
     Config = ReacherRingConfig
-    run_defaults = {"success_bar": 0.95}
-    metric_units = {"final_distance": "m", "min_distance": "m"}
-    can_render = True
 
     def __init__(self, config: ReacherRingConfig | None = None) -> None:
-        super().__init__(config or ReacherRingConfig())
+        Suite.__init__(self, config or ReacherRingConfig())
         c = self.config
         self.tasks, self.held = _tasks(train_angles(c.train_tasks, c.arc), held_out_angles(c.held_out))
         all_tasks = self.tasks + self.held
@@ -114,16 +112,6 @@ class ReacherRing(Suite):
             observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
             action_space=gym.spaces.Box(-1.0, 1.0, (2,), np.float32), horizon=c.horizon)
         self._renderer = EpisodeRenderer("reacher-ring")
-
-    def _kwargs(self) -> dict[str, Any]:
-        c = self.config
-        return {"horizon": c.horizon, "success_radius": c.success_radius,
-                "theta1_range": (c.theta1_low, c.theta1_high), "velocity_scale": c.velocity_scale}
-
-    def versions(self) -> dict[str, str]:
-        import mujoco
-
-        return {"mujoco": mujoco.__version__}
 
     def _env(self, tasks: tuple[TaskSpec, ...], envs_per_task: int, seed: int) -> Reacher2VectorEnv:
         ids = np.repeat([t.index for t in tasks], envs_per_task)
