@@ -263,42 +263,61 @@ _TORCH_FREE_CONFIG = ("AdversarialConfig", "GeneratorConfig")
 def _static_described(entry: Entry) -> Described | None:
     """:func:`describe` from the module's source, or None where the source does not settle it."""
     module_name, _, attr = entry.value.partition(":")
-    try:
-        spec = importlib.util.find_spec(module_name)
-    except (ImportError, ValueError):
+    if "." in attr:
         return None
-    if spec is None or not spec.origin or not spec.origin.endswith(".py") or "." in attr:
-        return None
-    tree = _module_tree(spec.origin)
-    if tree is None:
-        return None
-    package = module_name if spec.submodule_search_locations is not None else \
-        module_name.rpartition(".")[0]
-    classes, imported, bound = _top_level_names(tree, package)
-    if attr not in classes:
+    module = _module_names(module_name)
+    if module is None or attr not in module.classes:
         return None
     wanted = ("Config", "run_defaults", "algo_defaults") if entry.kind == "suite" else ("Config",)
-    values = _class_attributes(classes[attr], classes, imported, wanted)
+    values = _class_attributes(module.classes[attr], module, wanted)
     if values is None or "Config" not in values:
         return None
-    config_node = values["Config"]
-    if not isinstance(config_node, ast.Name) or config_node.id not in imported \
-            or bound.get(config_node.id, 0) != 1:
+    config_node, where = values["Config"]
+    if not isinstance(config_node, ast.Name) or config_node.id not in where.imported \
+            or where.bound.get(config_node.id, 0) != 1:
         return None  # defined here (beside the networks), or bound more than once
-    source, original = imported[config_node.id]
+    source, original = where.imported[config_node.id]
     if source == "mtirl.plugin" and original in _TORCH_FREE_CONFIG:
         source = "mtirl.plugin_config"  # the same class, without mtirl.plugin's torch
     try:
         config = getattr(importlib.import_module(source), original)
-        defaults = {key: ast.literal_eval(values[key]) if key in values else {}
+        defaults = {key: ast.literal_eval(values[key][0]) if key in values else {}
                     for key in ("run_defaults", "algo_defaults")}
     except Exception:  # anything unexpected: import the plugin instead
         return None
     if not (isinstance(config, type) and dataclasses.is_dataclass(config)) \
             or not all(isinstance(v, dict) for v in defaults.values()):
         return None
-    return Described(config, _first_line(ast.get_docstring(classes[attr])), defaults["run_defaults"],
-                     defaults["algo_defaults"], imported=False)
+    return Described(config, _first_line(ast.get_docstring(module.classes[attr])),
+                     defaults["run_defaults"], defaults["algo_defaults"], imported=False)
+
+
+@dataclass(frozen=True)
+class _ModuleNames:
+    """What :func:`_top_level_names` read from one module's source."""
+
+    name: str
+    classes: dict[str, ast.ClassDef]
+    imported: dict[str, tuple[str, str]]
+    bound: dict[str, int]
+
+
+def _module_names(module_name: str) -> _ModuleNames | None:
+    """The top-level names of module `module_name`, read from its source without importing it
+    (only its parent packages are imported, as :func:`importlib.util.find_spec` does); None
+    where it has no readable ``.py`` source."""
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    tree = _module_tree(spec.origin)
+    if tree is None:
+        return None
+    package = module_name if spec.submodule_search_locations is not None else \
+        module_name.rpartition(".")[0]
+    return _ModuleNames(module_name, *_top_level_names(tree, package))
 
 
 def _top_level_names(tree: ast.Module, package: str) -> tuple[
@@ -346,20 +365,21 @@ def _top_level_names(tree: ast.Module, package: str) -> tuple[
     return classes, imported, bound
 
 
-def _class_attributes(node: ast.ClassDef, classes: dict[str, ast.ClassDef],
-                      imported: dict[str, tuple[str, str]],
-                      wanted: tuple[str, ...]) -> dict[str, ast.expr] | None:
-    """The value expressions of the `wanted` class attributes as the class resolves them: its
-    own body first, then its one base class of the same module, and so on; None where a base
-    that could supply one of them cannot be read (``mtirl.api``'s Suite and Algorithm supply
-    none, so a chain ending there leaves the rest at their empty defaults)."""
-    values: dict[str, ast.expr] = {}
-    seen: set[str] = set()
+def _class_attributes(node: ast.ClassDef, module: _ModuleNames, wanted: tuple[str, ...]
+                      ) -> dict[str, tuple[ast.expr, _ModuleNames]] | None:
+    """The value expressions of the `wanted` class attributes as the class resolves them, each
+    with the module whose names it is written in: the class's own body first, then its one base
+    class (of the same module, or imported from another module whose source is read the same
+    way), and so on; None where a base that could supply one of them cannot be read
+    (``mtirl.api``'s Suite and Algorithm supply none, so a chain ending there leaves the rest at
+    their empty defaults)."""
+    values: dict[str, tuple[ast.expr, _ModuleNames]] = {}
+    seen: set[tuple[str, str]] = set()
     while True:
-        if node.name in seen or node.decorator_list:
+        if (module.name, node.name) in seen or node.decorator_list:
             return None  # a cycle, or a decorator that may change the class
-        seen.add(node.name)
-        own: dict[str, ast.expr] = {}
+        seen.add((module.name, node.name))
+        own: dict[str, tuple[ast.expr, _ModuleNames]] = {}
         for stmt in node.body:
             if isinstance(stmt, ast.Assign) and len(stmt.targets) == 1:
                 target, value = stmt.targets[0], stmt.value
@@ -368,19 +388,27 @@ def _class_attributes(node: ast.ClassDef, classes: dict[str, ast.ClassDef],
             else:
                 continue
             if isinstance(target, ast.Name) and target.id in wanted:
-                own[target.id] = value  # the last assignment in a body wins
+                own[target.id] = (value, module)  # the last assignment in a body wins
         values = own | values  # a subclass's own value wins over its base's
         if all(w in values for w in wanted):
             return values
-        local = [b for b in node.bases if isinstance(b, ast.Name) and b.id in classes]
-        others = [b for b in node.bases if b not in local]
-        if not all(isinstance(b, ast.Name) and imported.get(b.id) in _API_BASES for b in others):
+        if not all(isinstance(b, ast.Name) for b in node.bases):
             return None
-        if not local:
+        bases = [b.id for b in node.bases if module.imported.get(b.id) not in _API_BASES]
+        if not bases:
             return values
-        if len(local) > 1 or others:
+        if len(bases) > 1:
             return None  # the method resolution order would have to be worked out
-        node = classes[local[0].id]
+        if bases[0] in module.classes:
+            node = module.classes[bases[0]]
+            continue
+        if bases[0] not in module.imported or module.bound.get(bases[0], 0) != 1:
+            return None
+        source, original = module.imported[bases[0]]
+        base_module = _module_names(source)
+        if base_module is None or original not in base_module.classes:
+            return None  # a re-export, a compiled module: import the plugin instead
+        module, node = base_module, base_module.classes[original]
 
 
 @functools.cache

@@ -96,8 +96,10 @@ class RingExpert(IKExpert):
 
 
 class ReacherRing(Reacher2):
-    """reacher2's arm reaching a target anywhere on a circle (see the module docstring); its
-    settings, bar, units, ``_kwargs`` and ``versions`` are reacher2's."""
+    """reacher2's arm reaching a target anywhere on a circle, described by (cos, sin).
+
+    See the module docstring; its settings, bar, units, ``_kwargs`` and ``versions`` are
+    reacher2's."""
 
     Config = ReacherRingConfig
 
