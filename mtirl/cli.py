@@ -418,7 +418,8 @@ def print_summary(summary: dict[str, Any], names: list[str], path: Path) -> None
 def retrain(
     run_dir: Annotated[Path, typer.Argument(help="a run folder (config.json and checkpoint.pt)")],
     suite: Annotated[str | None, typer.Option(
-        help="suite to retrain on (default: the run's); same tasks and spaces")] = None,
+        help="suite to retrain on (default: the run's); same tasks (or, for a task family, "
+        "descriptors of one length) and spaces")] = None,
     iterations: Annotated[int | None, typer.Option(
         help="training iterations (default: the run's)")] = None,
     seed: Annotated[int, typer.Option(help="seed of the fresh generator")] = 0,

@@ -10,10 +10,13 @@ defaults for methods that have none). Each generated step is paid
 
 on the flat transitions of the batch (absorbing rows included, as in the source's training),
 with c the task one-hot or, for latent-code methods, the code the source run assigned to the
-task. It runs through the runner's loop, so evaluation (true success per task), metrics.jsonl,
-the recording and summary.json are those of any run. ``--suite`` / ``--set suite.key=value``
-retrain on another suite with the same tasks and spaces, e.g. grid2's ``layout=shifted``: does
-the reward transfer to dynamics the demonstrator never saw?
+task; for a suite that describes its tasks by descriptors (a family), the task's descriptor, so
+that the retrain may train on tasks the source never saw (reacher-ring's held-out angles:
+``--set suite.angles=11.25 --set suite.held_out=0``). It runs through the runner's loop, so
+evaluation (true success per task), metrics.jsonl, the recording and summary.json are those of
+any run. ``--suite`` / ``--set suite.key=value`` retrain on another suite with the same tasks
+and spaces, e.g. grid2's ``layout=shifted``: does the reward transfer to dynamics the
+demonstrator never saw?
 
 Controls (``--set reward=...``), so that a retrained success says how much of it the learned
 reward earned: ``constant`` pays 0 on every step, absorbing rows included (no signal at all: what
@@ -88,9 +91,11 @@ class Retrain(Algorithm):
         super().__init__(setup, config)
         self.source = source if source is not None else load_run(config.source)
         check_compatible(self.source.suite.spec, setup.spec)
-        # c of each task: what the source's reward was trained with for it
-        self.task_contexts = torch.cat([reward_context(self.source, t.index, 1)
-                                        for t in setup.spec.tasks])
+        if setup.spec.has_descriptors:  # a family: each task is its own descriptor, new ones too
+            self.task_contexts = setup.spec.contexts(torch.arange(setup.spec.n_tasks))
+        else:  # c of each task: what the source's reward was trained with for it
+            self.task_contexts = torch.cat([reward_context(self.source, t.index, 1)
+                                            for t in setup.spec.tasks])
         self.context_dim = self.task_contexts.shape[1]
         with torch.random.fork_rng(devices=[]):  # seeded initialisation, no global side effect
             torch.manual_seed(setup.seed)
@@ -145,9 +150,19 @@ class Retrain(Algorithm):
 
 
 def check_compatible(source: SuiteSpec, target: SuiteSpec) -> None:
-    """Refuse, with one line, a suite whose tasks or spaces differ from the source run's."""
+    """Refuse, with one line, a suite whose tasks or spaces differ from the source run's. Tasks
+    described by descriptors (a family) may differ, tasks never trained on included, when the
+    descriptors are of one length: the reward is asked about the task its c describes."""
     src_tasks, tgt_tasks = [t.name for t in source.tasks], [t.name for t in target.tasks]
-    if src_tasks != tgt_tasks:
+    if source.has_descriptors or target.has_descriptors:
+        if source.has_descriptors != target.has_descriptors or \
+                source.context_dim != target.context_dim:
+            def what(spec: SuiteSpec) -> str:
+                return (f"descriptors of length {spec.context_dim}" if spec.has_descriptors
+                        else "one-hot contexts")
+            raise MtirlError(f"suite {target.name!r} describes its tasks by {what(target)}, but "
+                             f"the reward was learned on {source.name!r} with {what(source)}")
+    elif src_tasks != tgt_tasks:
         raise MtirlError(f"suite {target.name!r} has tasks {', '.join(tgt_tasks)}, but the reward "
                          f"was learned on {source.name!r} with tasks {', '.join(src_tasks)}")
     if source.observation_space != target.observation_space:
@@ -239,7 +254,7 @@ def _no_demos(spec: SuiteSpec) -> Trajectories:
                else torch.zeros(t, 0, spec.action_dim))
     none = torch.zeros(t, 0, dtype=torch.bool)
     return Trajectories(obs=torch.zeros(t + 1, 0, d), actions=actions,
-                        task=torch.zeros(0, dtype=torch.int64), context=torch.zeros(0, spec.n_tasks),
+                        task=torch.zeros(0, dtype=torch.int64), context=torch.zeros(0, spec.context_dim),
                         valid=none, absorbing=torch.zeros(t + 1, 0, dtype=torch.bool), done=none,
                         reward=torch.zeros(t, 0), success=torch.zeros(0, dtype=torch.bool),
                         length=torch.zeros(0, dtype=torch.int64))

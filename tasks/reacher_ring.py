@@ -8,8 +8,8 @@ of a one-hot, so that a task never demonstrated has a meaningful c.
 
 - Training tasks: ``suite.train_tasks`` = K angles, evenly spaced over ``suite.arc`` degrees
   centred on 0: with the whole circle (360, the default) at 360 k / K; with a shorter arc from
-  -arc/2 to +arc/2, both ends included. Named ``t<degrees>`` (``t045``); each has expert
-  demonstrations.
+  -arc/2 to +arc/2, both ends included; or the angles ``suite.angles`` names. Named
+  ``t<degrees>`` (``t045``); each has expert demonstrations.
 - Held-out tasks: ``suite.held_out`` = 16 angles at (i + 1/2) 360/16 degrees, named
   ``h<degrees>`` (``h011``), never demonstrated nor trained on, evaluated like the training
   tasks (:class:`mtirl.evaluation.HeldOutEvaluation`). With the whole circle and K in 2, 4, 8,
@@ -80,7 +80,7 @@ def _tasks(train: np.ndarray, held: np.ndarray) -> tuple[tuple[TaskSpec, ...], t
                                                  0.0, atol=1e-9).any()]
     if clash:
         raise ConfigError(f"reacher-ring: training angle {clash[0]} is also a held-out angle; "
-                          "choose another suite.train_tasks or suite.arc")
+                          "choose other training angles, or suite.held_out=0")
     return tasks, held_out
 
 
@@ -106,7 +106,8 @@ class ReacherRing(Reacher2):
     def __init__(self, config: ReacherRingConfig | None = None) -> None:
         Suite.__init__(self, config or ReacherRingConfig())
         c = self.config
-        self.tasks, self.held = _tasks(train_angles(c.train_tasks, c.arc), held_out_angles(c.held_out))
+        train = np.asarray(c.angles, dtype=np.float64) if c.angles else train_angles(c.train_tasks, c.arc)
+        self.tasks, self.held = _tasks(train, held_out_angles(c.held_out))
         all_tasks = self.tasks + self.held
         self.targets = c.radius * np.array([t.descriptor for t in all_tasks], dtype=np.float64)
         self.spec = SuiteSpec(

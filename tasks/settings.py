@@ -68,6 +68,9 @@ class ReacherRingConfig(Reacher2Config):
                        "(360: the whole circle, every held-out angle between two training ones; "
                        "less: the held-out angles outside the arc test extrapolation)",
                        gt=0.0, le=360.0)
+    angles: tuple[float, ...] = param((), "the training angles themselves, in degrees "
+                                      "(comma-separated; replace train_tasks and arc when given), "
+                                      "e.g. 11.25 to retrain a reward on one held-out angle")
     held_out: int = param(16, "held-out target angles, evaluated only, at (i + 1/2) 360/n "
                           "degrees", ge=0, le=360)
     radius: float = param(0.15, "radius of the target circle (m; the fingertip reaches 0.01 to "

@@ -1,3 +1,4 @@
+import fcntl
 import os
 
 import pytest
@@ -22,18 +23,28 @@ def pytest_configure(config):
     os.environ.setdefault("MTIRL_CACHE", "")
 
 
+def _shared_base(tmp_path_factory):
+    """This session's temporary folder, shared by all workers under ``pytest -n`` (each worker
+    has its own base folder inside it)."""
+    base = tmp_path_factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
 def _trained_run(tmp_path_factory, algo, suite, seed, overrides, iterations):
-    """Train the run once per test session and return its folder."""
+    """Train the run once per test session (once for all workers) and return its folder."""
     from mtirl.runner import execute, resolve, run_dir, stored_config
 
-    base = tmp_path_factory.getbasetemp()
+    base = _shared_base(tmp_path_factory)
     spec = resolve(algo, suite, seed, overrides, iterations=iterations)
     out = base / "shared-runs" / f"{algo}-{iterations}"
     path = run_dir(out, spec)
-    if not ((path / "summary.json").exists() and stored_config(path) == spec.resolved()):
-        with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
-            mp.setenv("MTIRL_CACHE", str(base / "cache"))
-            execute(spec, out, force=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out.parent / f"{out.name}.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # the first worker trains, the others wait and reuse
+        if not ((path / "summary.json").exists() and stored_config(path) == spec.resolved()):
+            with pytest.MonkeyPatch.context() as mp:  # the autouse cache fixture is per test
+                mp.setenv("MTIRL_CACHE", str(base / "cache"))
+                execute(spec, out, force=True)
     return path
 
 

@@ -6,7 +6,8 @@ fills.
 Writes ``OUT/table.md``: per method, number of training angles K (the label ``<method>-k<K>``)
 and seed, the final greedy success on the training tasks and on the held-out tasks (mean over
 tasks, and the held-out task count at or above 36/40), with the median over seeds of each held-out
-angle; and ``OUT/polar-<method>-k<K>.png``: the median over seeds of each held-out angle's greedy
+angle, and the retrains on held-out angles (retrain.sh) against their controls; and
+``OUT/polar-<method>-k<K>.png``: the median over seeds of each held-out angle's greedy
 success against the angle (a polar plot, radius = success), the training angles marked.
 """
 
@@ -38,7 +39,8 @@ def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
     for path in sorted(runs.glob("**/summary.json")):
         s = json.loads(path.read_text())
         m = NAME.match(s.get("label", ""))
-        if s.get("status") != "complete" or m is None or s.get("suite") != "reacher-ring":
+        if s.get("status") != "complete" or m is None or s.get("suite") != "reacher-ring" \
+                or "source" in s:  # a retrain (see retrains())
             continue
         config = json.loads((path.parent / "config.json").read_text())
         found.setdefault((m["method"], int(m["k"])), []).append({
@@ -48,6 +50,23 @@ def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
             "first_bar": (s.get("first_bar") or {}).get("iteration"),
             "iterations": s["iterations"], "wall": s["wall_time"],
             "arc": config.get("suite_config", {}).get("arc", 360.0)})
+    return found
+
+
+def retrains(runs: Path) -> list[dict]:
+    """The complete reacher-ring retrains under `runs` (``mtirl retrain``'s summaries)."""
+    found = []
+    for path in sorted(runs.glob("**/retrain/**/summary.json")):
+        s = json.loads(path.read_text())
+        if s.get("status") != "complete" or s.get("suite") != "reacher-ring" or "source" not in s:
+            continue
+        config = json.loads((path.parent / "config.json").read_text())
+        source = json.loads((Path(s["source"]) / "summary.json").read_text())
+        found.append({"source": source.get("label") or source["algo"], "source_seed": source["seed"],
+                      "reward": config["algorithm"]["reward"], "seed": s["seed"],
+                      "final": {n: f["success"] for n, f in s["final"].items()},
+                      "first_bar": (s.get("first_bar") or {}).get("iteration"),
+                      "iterations": s["iterations"], "wall": s["wall_time"]})
     return found
 
 
@@ -103,6 +122,24 @@ def main(runs: Path, out: Path) -> None:
                   + ", ".join(f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
                               for n in names), ""]
         polar(method, k, entries, out)
+    done = retrains(runs)
+    if done:
+        lines += ["## Retraining on a held-out angle", "",
+                  "A fresh generator, no demonstrations, trained by `mtirl retrain` (retrain.sh) "
+                  "on the angles named, paid the source run's frozen reward (`learned`), 0 on "
+                  "every step (`constant`, what the generator reaches by itself) or the suite's "
+                  "own reward (`true`, the ceiling). Final greedy success out of 40.", "",
+                  "| source run | angles | reward | seed | final success | first bar | "
+                  "iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+        order = {"learned": 0, "constant": 1, "true": 2}
+        for e in sorted(done, key=lambda e: (e["source"], e["source_seed"], sorted(e["final"]),
+                                             order.get(e["reward"], 3), e["seed"])):
+            lines.append(f"| {e['source']} seed {e['source_seed']} | {', '.join(e['final'])} | "
+                         f"{e['reward']} | {e['seed']} | "
+                         + ", ".join(f"{n} {round(40 * v)}" for n, v in e["final"].items())
+                         + f" | {e['first_bar'] if e['first_bar'] is not None else '-'} | "
+                         f"{e['iterations']} | {e['wall']:.0f} |")
+        lines.append("")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     print(f"wrote {out / 'table.md'} and {len(found)} polar plots")
 

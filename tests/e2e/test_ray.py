@@ -21,6 +21,8 @@ from mtirl.lock import RunLock
 from mtirl.matrix import cell_dir, cells_of, load_matrix_file, parse_seeds, ray_cell, run_matrix
 from mtirl.runner import Interrupted, execute, resolve
 
+# one worker runs them all, one after another: each starts its own Ray (or a two-node cluster)
+pytestmark = pytest.mark.xdist_group("ray")
 runner = CliRunner()
 SHORT = {"run.iterations": "3", "run.envs_per_task": "4", "run.eval_trials": "4",
          "run.checkpoint_every": "1"}

@@ -10,13 +10,15 @@ import numpy as np
 import pytest
 import torch
 from helpers import assert_one_line, cli
+from mtirl_tasks.reacher2 import Reacher2
 from mtirl_tasks.reacher_ring import ReacherRing, held_out_angles, train_angles
 from mtirl_tasks.settings import ReacherRingConfig
 
 from mtirl.api import SuiteSpec, TaskSpec
-from mtirl.errors import ConfigError
+from mtirl.errors import ConfigError, MtirlError
 from mtirl.record import read_tree
-from mtirl.runner import execute, resolve
+from mtirl.retrain import Retrain, check_compatible, execute_retrain, resolve_retrain
+from mtirl.runner import algorithm_context, execute, resolve
 from mtirl.testing import check_suite
 
 BOX = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
@@ -158,3 +160,32 @@ def test_a_matrix_marks_unsupported_cells_and_runs_the_rest(tmp_path):
     index = {e["algo"]: e["status"] for e in json.loads((tmp_path / "matrix.json").read_text())}
     assert index == {"bc": "complete", "airl": "unsupported"}
     assert not (tmp_path / "reacher-ring" / "airl").exists()
+
+
+def test_named_angles_replace_the_evenly_spaced_ones():
+    suite = ReacherRing(ReacherRingConfig(angles=(11.25, -90.0), held_out=0))
+    assert [t.name for t in suite.spec.tasks] == ["t011", "t270"]
+    np.testing.assert_allclose(suite.targets, 0.15 * np.array([
+        [np.cos(np.deg2rad(11.25)), np.sin(np.deg2rad(11.25))], [0.0, -1.0]]), atol=1e-12)
+    with pytest.raises(ConfigError, match="also a held-out angle"):
+        ReacherRing(ReacherRingConfig(angles=(11.25,)))  # h011 is held out by default
+
+
+def test_a_family_reward_is_retrained_on_an_angle_it_never_saw(ring_runs):
+    """The retrain's tasks may differ from the source's when both are described by descriptors:
+    the new angle's c is its (cos, sin), and the frozen reward is asked about it."""
+    out, _, _ = ring_runs
+    source = out / "none" / "reacher-ring" / "sgail" / "seed0"  # trained on 0 and 180 degrees
+    run = {k: v for k, v in SHORT.items() if k.startswith("run.") and k != "run.demos"}
+    spec = resolve_retrain(source, overrides={"suite.angles": "11.25", **run}, iterations=1,
+                           out=out / "retrain")
+    assert [t.name for t in spec.suite.spec.tasks] == ["t011"]
+    algo = Retrain(algorithm_context(spec.run_spec, spec.suite), spec.run_spec.algo_config,
+                   spec.source)
+    rad = np.deg2rad(11.25)
+    assert torch.allclose(algo.context(torch.tensor([0])),
+                          torch.tensor([[np.cos(rad), np.sin(rad)]], dtype=torch.float32))
+    summary = execute_retrain(spec)
+    assert set(summary["final"]) == {"t011"} and summary["source_algo"] == "sgail"
+    with pytest.raises(MtirlError, match="one-hot contexts"):
+        check_compatible(spec.suite.spec, Reacher2().spec)
