@@ -319,6 +319,20 @@ class Trajectories:
         return {f.name: getattr(self, f.name).numpy() for f in dataclasses.fields(self)}
 
     @classmethod
+    def zeros(cls, horizon: int, n: int, obs_dim: int, action_dim: int | None,
+              context_dim: int) -> Trajectories:
+        """`n` episodes of all zeros (nothing valid) padded to `horizon`, to be filled in;
+        `action_dim` None for discrete actions (int64, one per step)."""
+        actions = (torch.zeros(horizon, n, dtype=torch.int64) if action_dim is None
+                   else torch.zeros(horizon, n, action_dim))
+        return cls(obs=torch.zeros(horizon + 1, n, obs_dim), actions=actions,
+                   task=torch.zeros(n, dtype=torch.int64), context=torch.zeros(n, context_dim),
+                   valid=torch.zeros(horizon, n, dtype=torch.bool),
+                   absorbing=torch.zeros(horizon + 1, n, dtype=torch.bool),
+                   done=torch.zeros(horizon, n, dtype=torch.bool), reward=torch.zeros(horizon, n),
+                   success=torch.zeros(n, dtype=torch.bool), length=torch.zeros(n, dtype=torch.int64))
+
+    @classmethod
     def from_numpy(cls, arrays: Mapping[str, np.ndarray]) -> Trajectories:
         missing = [f.name for f in dataclasses.fields(cls) if f.name not in arrays]
         if missing:

@@ -344,18 +344,12 @@ def _column(ep: Any, task: int, cut: int | None, spec: Any, where: str) -> dict[
 
 def _stack(cols: list[dict[str, Any]], spec: Any, terminal: str) -> Trajectories:
     """Pad the episodes to the horizon as :func:`mtirl.rollout.collect` pads those it runs."""
-    horizon, n, d = spec.horizon, len(cols), spec.obs_dim
-    obs = torch.zeros(horizon + 1, n, d)
-    actions = (torch.zeros(horizon, n, dtype=torch.int64) if spec.discrete
-               else torch.zeros(horizon, n, spec.action_dim))
-    valid = torch.zeros(horizon, n, dtype=torch.bool)
-    absorbing = torch.zeros(horizon + 1, n, dtype=torch.bool)
-    done = torch.zeros(horizon, n, dtype=torch.bool)
-    reward = torch.zeros(horizon, n)
-    success = torch.zeros(n, dtype=torch.bool)
-    length = torch.zeros(n, dtype=torch.int64)
-    task = torch.zeros(n, dtype=torch.int64)
-    context = torch.zeros(n, spec.n_tasks)
+    horizon, n = spec.horizon, len(cols)
+    out = Trajectories.zeros(horizon, n, spec.obs_dim, None if spec.discrete else spec.action_dim,
+                             spec.context_dim)
+    obs, actions, valid, absorbing = out.obs, out.actions, out.valid, out.absorbing
+    done, reward, success, length = out.done, out.reward, out.success, out.length
+    task, context = out.task, out.context
     for i, c in enumerate(cols):
         steps = len(c["actions"])
         o = torch.as_tensor(c["obs"])
@@ -365,7 +359,7 @@ def _stack(cols: list[dict[str, Any]], spec: Any, terminal: str) -> Trajectories
         reward[:steps, i] = torch.as_tensor(c["rewards"])
         length[i], task[i], success[i] = steps, c["task"], c["success"]
         context[i] = (torch.as_tensor(c["context"]) if c["context"] is not None
-                      else torch.nn.functional.one_hot(torch.tensor(c["task"]), spec.n_tasks))
+                      else spec.contexts(torch.tensor([c["task"]]))[0])
         if not c["terminated"]:
             obs[steps, i] = o[steps]  # truncated, or at the horizon: bootstrapped from here
         elif terminal == "absorbing":
@@ -379,6 +373,4 @@ def _stack(cols: list[dict[str, Any]], spec: Any, terminal: str) -> Trajectories
             done[steps, i] = True
         else:  # goal_row on the last step: no room for the row
             done[horizon - 1, i] = True
-    return Trajectories(obs=obs, actions=actions, task=task, context=context, valid=valid,
-                        absorbing=absorbing, done=done, reward=reward, success=success,
-                        length=length)
+    return out

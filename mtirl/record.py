@@ -28,6 +28,7 @@ import math
 import os
 import uuid
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from datetime import timedelta
 from pathlib import Path
 from typing import Any
@@ -252,8 +253,8 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     if episodes:
         tabs.append(rrb.Grid(*[
             rrb.Spatial2DView(origin=f"/render/{task}/iteration_{it}", name=f"{task}, iteration {it}")
-            for task, it in sorted(episodes, key=lambda e: (names.index(e[0]), e[1]))
-            if task in names],
+            for task, it in sorted((e for e in episodes if e[0] in names),
+                                   key=lambda e: (names.index(e[0]), e[1]))],
             grid_columns=len({it for _, it in episodes}), name="episodes (frame timeline)"))
     # The left panel lists the open recordings by run name; the time panel stays (collapsed to
     # its scrubber) for playing episodes on the frame timeline.
@@ -523,11 +524,8 @@ class Recorder:
                           f"{FLUSH_TIMEOUT:.0f} s (its file could not be written: a full disk, a "
                           "quota or a file-size limit?)", str(self.path)) from None
         self.rec.disconnect()
-        if self.path.exists() and not has_end(self.path):
-            raise OSError(errno.EIO, "the recording was cut short: its writer could not end the "
-                          "file (a full disk, a quota or a file-size limit?)", str(self.path))
         if self.path.exists():
-            compact_rrd(self.path)
+            compact_rrd(self.path)  # (an OSError if its writer could not end it)
 
 
 FLUSH_TIMEOUT = 30.0
@@ -594,41 +592,53 @@ def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title:
     return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
 
-def _scan_rrd(data: bytes) -> tuple[int, bool]:
-    """Walk an ``.rrd`` file's messages: (the offset where its whole messages end, whether the
-    end-of-stream message was reached).
+@dataclass(frozen=True)
+class _Scan:
+    """What :func:`_scan_rrd` found in an ``.rrd`` file."""
+
+    end: int
+    """The offset where its whole messages end."""
+    ended: bool
+    """Whether the end-of-stream message (with its whole footer) was reached."""
+    messages: int
+    """Whole messages before the end (or the tear)."""
+
+
+def _scan_rrd(data: bytes) -> _Scan:
+    """Walk an ``.rrd`` file's messages.
 
     The file is a 12-byte header, then messages ``[kind u64, length u64, payload]``; kind 0 ends
     the stream, its payload the footer (the file's manifest). A message running past the end of
     the file is torn; so is an end whose footer is cut short (the stream is then not ended)."""
     import struct
 
-    off = 12
+    off, n = 12, 0
     while off + 16 <= len(data):
         kind, length = struct.unpack_from("<QQ", data, off)
         if kind == 0:
-            return off, off + 16 + length <= len(data)
+            return _Scan(off, off + 16 + length <= len(data), n)
         if off + 16 + length > len(data):
             break
         off += 16 + length
-    return off, False
+        n += 1
+    return _Scan(off, False, n)
 
 
 def repair_rrd(path: Path) -> bool:
     """Cut a torn last message off an ``.rrd`` file (a run killed while writing); True if cut."""
     data = path.read_bytes()
-    off, ended = _scan_rrd(data)
-    if ended or off == len(data):
+    scan = _scan_rrd(data)
+    if scan.ended or scan.end == len(data):
         return False
     with path.open("r+b") as fh:
-        fh.truncate(off)
+        fh.truncate(scan.end)
     return True
 
 
 def has_end(path: Path) -> bool:
     """Whether an ``.rrd`` file ends its stream (the end-of-stream message, which the SDK writes
     with the footer when it closes the file; a killed run's last segment lacks it)."""
-    return _scan_rrd(path.read_bytes())[1]
+    return _scan_rrd(path.read_bytes()).ended
 
 
 def finish_rrd(path: Path, timeout: float = 120.0) -> bool:
@@ -651,24 +661,15 @@ def compact_rrd(path: Path, timeout: float = 120.0) -> bool:
     loads in the web viewer under software rendering in about a third of the time (39 s instead
     of 102 s for a 21-iteration maze2 recording; results/example-recording). Files of at most
     :data:`COMPACT_ABOVE` messages are left as they are. True if rewritten; False (the file
-    as it was) when it was small or the rewrite failed."""
-    data = path.read_bytes()
-    if _count_messages(data) <= COMPACT_ABOVE:
+    as it was) when it was small or the rewrite failed. An OSError when the file does not end
+    its stream (its writer could not finish it)."""
+    scan = _scan_rrd(path.read_bytes())
+    if not scan.ended:
+        raise OSError(errno.EIO, "the recording was cut short: its writer could not end the "
+                      "file (a full disk, a quota or a file-size limit?)", str(path))
+    if scan.messages <= COMPACT_ABOVE:
         return False
     return _optimize(path, timeout)
-
-
-def _count_messages(data: bytes) -> int:
-    import struct
-
-    off, n = 12, 0
-    while off + 16 <= len(data):
-        kind, length = struct.unpack_from("<QQ", data, off)
-        if kind == 0:
-            break
-        off += 16 + length
-        n += 1
-    return n
 
 
 def _optimize(path: Path, timeout: float) -> bool:

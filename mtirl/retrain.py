@@ -249,15 +249,8 @@ def resolve_retrain(run_dir: Path | str, *, suite: str | None = None,
 
 def _no_demos(spec: SuiteSpec) -> Trajectories:
     """An empty demonstration batch: a retrain imitates nothing."""
-    t, d = spec.horizon, spec.obs_dim
-    actions = (torch.zeros(t, 0, dtype=torch.int64) if spec.discrete
-               else torch.zeros(t, 0, spec.action_dim))
-    none = torch.zeros(t, 0, dtype=torch.bool)
-    return Trajectories(obs=torch.zeros(t + 1, 0, d), actions=actions,
-                        task=torch.zeros(0, dtype=torch.int64), context=torch.zeros(0, spec.context_dim),
-                        valid=none, absorbing=torch.zeros(t + 1, 0, dtype=torch.bool), done=none,
-                        reward=torch.zeros(t, 0), success=torch.zeros(0, dtype=torch.bool),
-                        length=torch.zeros(0, dtype=torch.int64))
+    return Trajectories.zeros(spec.horizon, 0, spec.obs_dim,
+                              None if spec.discrete else spec.action_dim, spec.context_dim)
 
 
 class _RetrainTraining(Training):

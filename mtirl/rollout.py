@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 import gymnasium as gym
@@ -55,15 +56,10 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
     d = int(np.prod(env.single_observation_space.shape))
     discrete = isinstance(env.single_action_space, gym.spaces.Discrete)
-    obs_buf = torch.zeros(horizon + 1, n, d)
-    act_buf = (torch.zeros(horizon, n, dtype=torch.int64) if discrete
-               else torch.zeros(horizon, n, int(np.prod(env.single_action_space.shape))))
-    valid = torch.zeros(horizon, n, dtype=torch.bool)
-    absorbing = torch.zeros(horizon + 1, n, dtype=torch.bool)
-    done = torch.zeros(horizon, n, dtype=torch.bool)
-    reward = torch.zeros(horizon, n)
-    success = torch.zeros(n, dtype=torch.bool)
-    length = torch.zeros(n, dtype=torch.int64)
+    out = Trajectories.zeros(horizon, n, d, None if discrete else
+                             int(np.prod(env.single_action_space.shape)), context.shape[1])
+    obs_buf, act_buf, valid, absorbing = out.obs, out.actions, out.valid, out.absorbing
+    done, reward, success, length = out.done, out.reward, out.success, out.length
     state = torch.full((n,), _RUNNING)
     terminated = torch.zeros(n, dtype=torch.bool)
     cur = torch.as_tensor(np.asarray(obs, dtype=np.float32))
@@ -120,6 +116,4 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     absorbing[horizon] = state == _ABSORBING
     if ends is not None:
         ends["final_obs"], ends["terminated"] = cur.clone(), terminated
-    return Trajectories(obs=obs_buf, actions=act_buf, task=task, context=context.to(torch.float32),
-                        valid=valid, absorbing=absorbing, done=done, reward=reward,
-                        success=success, length=length)
+    return dataclasses.replace(out, task=task, context=context.to(torch.float32))

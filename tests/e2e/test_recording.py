@@ -65,4 +65,4 @@ def test_compacting_a_recording_keeps_every_row_and_the_layout(tmp_path, monkeyp
     assert before == after
     assert read_scalars(raw) == read_scalars(copy)
     assert record.read_tree(raw) == record.read_tree(copy)
-    assert record._count_messages(copy.read_bytes()) < record._count_messages(raw.read_bytes())
+    assert record._scan_rrd(copy.read_bytes()).messages < record._scan_rrd(raw.read_bytes()).messages
