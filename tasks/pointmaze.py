@@ -1,6 +1,6 @@
 """PointMaze suites: a force-actuated ball in gymnasium-robotics' mazes, several goal cells, one start.
 
-Two suites on gymnasium-robotics' ``PointMazeEnv`` (MuJoCo), each a family of tasks that share
+Suites on gymnasium-robotics' ``PointMazeEnv`` (MuJoCo), each a set of tasks that share
 the maze and the start region and differ only in the goal cell, which the task variable c alone
 names (the goal is not in the observation):
 
@@ -10,6 +10,9 @@ names (the goal is not in the observation):
 - ``maze4``: the Medium maze, start cell (3, 3) (its central corridor), goals in its four
   corners: cells (1, 1) ``top_left``, (1, 6) ``top_right``, (6, 1) ``bottom_left`` and (6, 6)
   ``bottom_right``, each at the end of its own corridor; horizon 300.
+- ``maze-goals``: maze4's maze and start with the goal in any free cell, a task family: each task
+  is described by its goal's (x, y) / 4 rather than a one-hot; it trains on the 12 cells of the
+  start's checkerboard colour and holds out the other 13 (:class:`MazeGoals`).
 
 Cells are gymnasium-robotics' (row i, column j) of the maze map, row 0 at the top; a cell is one
 unit wide and cell (i, j)'s centre is at x = j + 0.5 - width / 2, y = height / 2 - (i + 0.5).
@@ -47,6 +50,7 @@ it deletes as soon as the model is loaded.
 from __future__ import annotations
 
 import collections
+import colorsys
 import contextlib
 import functools
 import io
@@ -55,7 +59,7 @@ import sys
 import tempfile
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -130,15 +134,46 @@ def _plain(maze_map: list[list[Any]]) -> tuple[tuple[int, ...], ...]:
     return tuple(tuple(1 if v == 1 else 0 for v in row) for row in maze_map)
 
 
+def _checkerboard(maze_map: tuple[tuple[int, ...], ...], start: tuple[int, int]
+                  ) -> tuple[tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]]:
+    """The free cells but the start, split like a checkerboard: (row + col) even (the start's
+    colour) for training, odd held out, each in row-major order."""
+    free = [(r, c) for r, row in enumerate(maze_map) for c, v in enumerate(row)
+            if v == 0 and (r, c) != start]
+    return (tuple(x for x in free if sum(x) % 2 == sum(start) % 2),
+            tuple(x for x in free if sum(x) % 2 != sum(start) % 2))
+
+
+GOAL_CELLS = _checkerboard(_plain(MEDIUM_MAZE), (3, 3))
+"""maze-goals' training and held-out goal cells (12 and 13 of the Medium maze's 25 free cells
+other than the start): every held-out cell's free neighbours are training cells or the start."""
+
+
+def _goal_task(index: int, cell: tuple[int, int], held_out: bool) -> TaskSpec:
+    """A maze-goals task: named ``t<row><col>`` (``h`` when held out), coloured by the goal's
+    direction from the maze's centre (held-out ones paler), described by the goal's centre over
+    half the maze's width, c = (x, y) / 4, within (-1, 1)."""
+    xy = LAYOUTS["maze4"].centre(np.array(cell))
+    r, g, b = colorsys.hsv_to_rgb((np.arctan2(xy[1], xy[0]) / (2 * np.pi)) % 1.0,
+                                  0.45 if held_out else 0.85, 0.85 if held_out else 0.8)
+    return TaskSpec(f"{'h' if held_out else 't'}{cell[0]}{cell[1]}", index,
+                    (int(255 * r), int(255 * g), int(255 * b)),
+                    (float(xy[0] / 4), float(xy[1] / 4)))
+
+
 LAYOUTS = {
     "maze2": MazeLayout(_plain(U_MAZE), (2, 3), ((1, 1), (3, 1))),
     "maze4": MazeLayout(_plain(MEDIUM_MAZE), (3, 3), ((1, 1), (1, 6), (6, 1), (6, 6))),
 }
+LAYOUTS["maze-goals"] = MazeLayout(_plain(MEDIUM_MAZE), (3, 3), GOAL_CELLS[0] + GOAL_CELLS[1])
 TASK_SPECS = {
     "maze2": (TaskSpec("top_left", 0, (230, 51, 51)), TaskSpec("bottom_left", 1, (51, 102, 230))),
     "maze4": (TaskSpec("top_left", 0, (230, 51, 51)), TaskSpec("top_right", 1, (51, 102, 230)),
               TaskSpec("bottom_left", 2, (44, 160, 44)), TaskSpec("bottom_right", 3, (230, 140, 20))),
+    "maze-goals": tuple(_goal_task(i, cell, i >= len(GOAL_CELLS[0]))
+                        for i, cell in enumerate(GOAL_CELLS[0] + GOAL_CELLS[1])),
 }
+"""Every task of each suite, training tasks first (maze-goals' held-out ones follow them)."""
 
 
 def next_targets(layout: MazeLayout, goal: tuple[int, int]) -> np.ndarray:
@@ -362,17 +397,26 @@ GYMNASIUM_IDS = (register_task_envs("Maze2", TASK_SPECS["maze2"], _Maze2Env)
 class MazeExpert:
     """Shortest path over cells and PD control towards the next cell's centre (deterministic)."""
 
-    def __init__(self, suite: str, kp: float = KP, kd: float = KD) -> None:
+    def __init__(self, suite: str, kp: float = KP, kd: float = KD,
+                 descriptors: np.ndarray | None = None) -> None:
         self.layout = LAYOUTS[suite]
         self.targets = np.stack([next_targets(self.layout, g) for g in self.layout.goals])
         self.kp, self.kd = kp, kd
+        self.descriptors = None if descriptors is None else np.asarray(descriptors, np.float64)
+        """Each goal's descriptor, for a suite whose contexts are descriptors (the goal is the
+        one nearest the context); None: contexts are one-hots."""
 
     def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
             generator: torch.Generator | None = None) -> torch.Tensor:
         o = obs.numpy().astype(np.float64)
         pos, vel = o[:, :2], o[:, 2:4]
         cell = self.layout.cell_of(pos)
-        target = self.targets[context.argmax(-1).numpy(), cell[:, 0], cell[:, 1]]
+        if self.descriptors is None:
+            goal = context.argmax(-1).numpy()
+        else:
+            c = context.numpy().astype(np.float64)
+            goal = ((c[:, None] - self.descriptors[None]) ** 2).sum(-1).argmin(-1)
+        target = self.targets[goal, cell[:, 0], cell[:, 1]]
         action = np.clip(self.kp * (target - pos) - self.kd * vel, -1.0, 1.0)
         return torch.as_tensor(np.nan_to_num(action), dtype=torch.float32)
 
@@ -415,7 +459,11 @@ class PointMazeSuite(Suite):
         return {"mujoco": mujoco.__version__, "gymnasium-robotics": version("gymnasium-robotics")}
 
     def make_env(self, envs_per_task: int, seed: int) -> MazeVectorEnv | WorkerVectorEnv:
-        task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
+        return self._env(np.arange(self.spec.n_tasks), envs_per_task, seed)
+
+    def _env(self, tasks: np.ndarray, envs_per_task: int, seed: int) -> MazeVectorEnv | WorkerVectorEnv:
+        """`envs_per_task` slots of each task index in `tasks` (training or held-out ones)."""
+        task_ids = np.repeat(tasks, envs_per_task)
         kwargs = self._kwargs()
         if self.config.workers == 0:
             env: MazeVectorEnv | WorkerVectorEnv = MazeVectorEnv(
@@ -485,3 +533,34 @@ class Maze4(PointMazeSuite):
 
     name = "maze4"
     Config = Maze4Config
+
+
+class MazeGoals(PointMazeSuite):
+    """The Medium maze with a goal in any free cell, described by its (x, y): a task family.
+
+    From maze4's start (its central corridor) to a goal cell; c = the goal's centre (x, y) / 4.
+    It trains on the 12 cells of the start's checkerboard colour and evaluates, as held-out
+    tasks never demonstrated, the other 13 (:data:`GOAL_CELLS`), each next to training cells.
+    The expert is maze4's, steering to the cell the context names."""
+
+    name = "maze-goals"
+    Config = Maze4Config
+
+    def __init__(self, config: Maze4Config | None = None) -> None:
+        super().__init__(config)
+        n = len(GOAL_CELLS[0])
+        every = TASK_SPECS[self.name]
+        self.spec = replace(self.spec, tasks=every[:n], held_out=every[n:])
+
+    def make_held_out_env(self, envs_per_task: int, seed: int) -> MazeVectorEnv | WorkerVectorEnv:
+        return self._env(np.array([t.index for t in self.spec.held_out]), envs_per_task, seed)
+
+    def expert(self) -> Policy:
+        return MazeExpert(self.name, descriptors=np.array(
+            [t.descriptor for t in self.spec.tasks + self.spec.held_out]))
+
+    def scene(self) -> Scene:
+        """maze4's, with the training goals only as targets."""
+        scene = super().scene()
+        return replace(scene, targets=scene.targets[:self.spec.n_tasks])
+

@@ -189,3 +189,22 @@ def test_a_family_reward_is_retrained_on_an_angle_it_never_saw(ring_runs):
     assert set(summary["final"]) == {"t011"} and summary["source_algo"] == "sgail"
     with pytest.raises(MtirlError, match="one-hot contexts"):
         check_compatible(spec.suite.spec, Reacher2().spec)
+
+
+def test_maze_goals_holds_out_the_other_colour_of_the_checkerboard():
+    from mtirl_tasks.pointmaze import GOAL_CELLS, LAYOUTS, MazeGoals
+
+    suite = MazeGoals()
+    train, held = GOAL_CELLS
+    assert (len(train), len(held)) == (12, 13) and not set(train) & set(held)
+    assert [t.name for t in suite.spec.tasks] == [f"t{r}{c}" for r, c in train]
+    assert [t.name for t in suite.spec.held_out] == [f"h{r}{c}" for r, c in held]
+    walls = LAYOUTS["maze-goals"].walls
+    for r, c in held:  # between training cells: each free neighbour is one (or the start)
+        near = [(r + dr, c + dc) for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                if not walls[r + dr, c + dc]]
+        assert near and all(x in train or x == (3, 3) for x in near)
+    c = suite.spec.contexts(torch.arange(25))
+    assert c.shape == (25, 2) and c.abs().max() < 1 and len(torch.unique(c, dim=0)) == 25
+    np.testing.assert_allclose(4 * c.numpy(), LAYOUTS["maze-goals"].centre(np.array(train + held)),
+                               atol=1e-6)
