@@ -53,6 +53,55 @@ def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
     return found
 
 
+def maze_runs(runs: Path) -> dict[str, list[dict]]:
+    """The complete maze-goals runs under `runs`, by label (the matrix variant)."""
+    found: dict[str, list[dict]] = {}
+    for path in sorted(runs.glob("**/summary.json")):
+        s = json.loads(path.read_text())
+        if s.get("status") != "complete" or s.get("suite") != "maze-goals" or "source" in s:
+            continue
+        found.setdefault(s.get("label") or s["algo"], []).append({
+            "seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
+            "held": {n: f["success"] for n, f in s["held_out"].items()},
+            "first_bar": (s.get("first_bar") or {}).get("iteration"),
+            "iterations": s["iterations"], "wall": s["wall_time"]})
+    return found
+
+
+def maze_map(method: str, entries: list[dict], out: Path) -> Path:
+    """The Medium maze, each goal cell coloured by its median greedy success over seeds (the
+    training cells' and the held-out ones', marked), walls dark."""
+    from mtirl_tasks.pointmaze import LAYOUTS
+
+    walls = LAYOUTS["maze-goals"].walls
+    grid = np.full(walls.shape, np.nan)
+    fig, ax = plt.subplots(figsize=(4.6, 4.4))
+    for kind in ("train", "held"):
+        for n in entries[0][kind]:
+            r, c = int(n[1]), int(n[2])
+            grid[r, c] = statistics.median(e[kind][n] for e in entries)
+    im = ax.imshow(np.ma.masked_invalid(grid), cmap="viridis", vmin=0, vmax=1)
+    ax.imshow(np.ma.masked_where(~walls, walls), cmap="Greys", vmin=0, vmax=1.4)
+    for kind in ("train", "held"):
+        for n in entries[0][kind]:
+            r, c = int(n[1]), int(n[2])
+            ax.text(c, r, f"{'T' if kind == 'train' else 'H'}\n{round(40 * grid[r, c])}",
+                    ha="center", va="center", fontsize=7,
+                    color="white" if grid[r, c] < 0.6 else "black")
+    ax.text(3, 3, "start", ha="center", va="center", fontsize=7, color="black")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    seeds = f"{len(entries)} seed{'s' * (len(entries) > 1)}"
+    ax.set_title(f"maze-goals, {method}: greedy success of each goal cell\n(T training, H held "
+                 f"out; median of {seeds}, out of 40)", fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.tight_layout()
+    path = out / f"maze-goals-{method}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def retrains(runs: Path) -> list[dict]:
     """The complete reacher-ring retrains under `runs` (``mtirl retrain``'s summaries)."""
     found = []
@@ -95,15 +144,12 @@ def polar(method: str, k: int, entries: list[dict], out: Path) -> Path:
     return path
 
 
-def main(runs: Path, out: Path) -> None:
-    found = collect(runs)
-    if not found:
-        raise SystemExit(f"no complete reacher-ring <method>-k<K> runs under {runs}")
-    out.mkdir(parents=True, exist_ok=True)
-    lines = ["# reacher-ring: held-out target angles", "",
-             f"From `python results/unseen-situations/make_tables.py {runs} {out}`. Final greedy "
-             "success on 40 random starts per task: the mean over the K training angles and over "
-             "the 16 held-out ones, and how many held-out angles reached 36/40.", "",
+def reacher_section(found: dict[tuple[str, int], list[dict]], out: Path) -> list[str]:
+    """The reacher-ring table, each held-out angle's median, and the polar plots (written)."""
+    lines = ["## reacher-ring: held-out target angles", "",
+             "Final greedy success on 40 random starts per task: the mean over the K training "
+             "angles and over the 16 held-out ones, and how many held-out angles reached 36/40.",
+             "",
              "| method | K | arc | seed | training tasks | held-out tasks | held-out >= 36/40 | "
              "first bar (training) | iterations | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -115,13 +161,47 @@ def main(runs: Path, out: Path) -> None:
                          f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
                          f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
                          f"{e['iterations']} | {e['wall']:.0f} |")
-    lines += ["", "## Each held-out angle (median over seeds, successes out of 40)", ""]
+    lines += ["", "### Each held-out angle (median over seeds, successes out of 40)", ""]
     for (method, k), entries in sorted(found.items()):
         names = sorted(entries[0]["held"], key=angle)
         lines += [f"**{method}, K = {k}** ({len(entries)} seed{'s' * (len(entries) > 1)}): "
                   + ", ".join(f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
                               for n in names), ""]
         polar(method, k, entries, out)
+    return lines
+
+
+def main(runs: Path, out: Path) -> None:
+    found, mazes = collect(runs), maze_runs(runs)
+    if not found and not mazes:
+        raise SystemExit(f"no complete reacher-ring <method>-k<K> or maze-goals runs under {runs}")
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Held-out tasks: reacher-ring's target angles, maze-goals' goal cells", "",
+             f"From `python results/unseen-situations/make_tables.py {runs} {out}`.", ""]
+    if found:
+        lines += reacher_section(found, out)
+    if mazes:
+        lines += ["## maze-goals: held-out goal cells", "",
+                  "Final greedy success on 40 random starts per task: the mean over the 12 "
+                  "training cells and over the 13 held-out ones, and how many held-out cells "
+                  "reached 36/40.", "",
+                  "| method | seed | training tasks | held-out tasks | held-out >= 36/40 | "
+                  "first bar (training) | iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+        for method, entries in sorted(mazes.items()):
+            for e in sorted(entries, key=lambda e: e["seed"]):
+                held = list(e["held"].values())
+                lines.append(f"| {method} | {e['seed']} | {statistics.mean(e['train'].values()):.2f} "
+                             f"| {statistics.mean(held):.2f} | "
+                             f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
+                             f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
+                             f"{e['iterations']} | {e['wall']:.0f} |")
+        lines.append("")
+        for method, entries in sorted(mazes.items()):
+            lines += [f"**{method}** ({len(entries)} seed{'s' * (len(entries) > 1)}), held-out "
+                      "cells: " + ", ".join(
+                          f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
+                          for n in entries[0]["held"]), ""]
+            maze_map(method, entries, out)
     done = retrains(runs)
     if done:
         lines += ["## Retraining on a held-out angle", "",
@@ -141,7 +221,7 @@ def main(runs: Path, out: Path) -> None:
                          f"{e['iterations']} | {e['wall']:.0f} |")
         lines.append("")
     (out / "table.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {out / 'table.md'} and {len(found)} polar plots")
+    print(f"wrote {out / 'table.md'}, {len(found)} polar plots and {len(mazes)} maze maps")
 
 
 if __name__ == "__main__":
