@@ -89,17 +89,22 @@ def _demos_text(rs: list[dict[str, Any]]) -> str:
 
 def _interval(scores: np.ndarray, reps: int = REPS,
               seed: int = 0) -> tuple[float, float, float, float, float]:
-    """scores [n_seeds, n_tasks] -> (mean, its CI low, its CI high, IQM, IQM CI low), by rliable's
-    stratified bootstrap (seeded, so a report is reproducible)."""
-    from rliable import library as rly
-    from rliable import metrics
+    """scores [n_seeds, n_tasks] -> (mean, its CI low, its CI high, IQM, IQM CI low): the mean and
+    the interquartile mean (scipy's trim_mean, 25% cut at each end) of every score, and 95%
+    percentile intervals of rliable's stratified bootstrap (each task's runs resampled with
+    replacement, independently of the other tasks', `reps` times; rliable's
+    ``get_interval_estimates`` with its defaults). Vectorised over the resamples, where rliable
+    calls scipy once per resample (over a minute for a small matrix's report); seeded, so a
+    report is reproducible."""
+    from scipy.stats import trim_mean
 
-    def agg(x: np.ndarray) -> np.ndarray:
-        return np.array([metrics.aggregate_mean(x), metrics.aggregate_iqm(x)])
-
-    np.random.seed(seed)  # rliable draws from numpy's global generator
-    point, ci = rly.get_interval_estimates({"x": scores}, agg, reps=reps)
-    return point["x"][0], ci["x"][0, 0], ci["x"][1, 0], point["x"][1], ci["x"][0, 1]
+    x = np.asarray(scores, dtype=np.float64)
+    n, k = x.shape
+    idx = np.random.default_rng(seed).integers(0, n, size=(reps, n, k))
+    boot = x[idx, np.arange(k)].reshape(reps, n * k)  # [reps, n, k]: column j from task j's runs
+    lo, hi = np.percentile(boot.mean(1), [2.5, 97.5])
+    iqm_lo = np.percentile(trim_mean(boot, 0.25, axis=1), 2.5)
+    return float(x.mean()), float(lo), float(hi), float(trim_mean(x.ravel(), 0.25)), float(iqm_lo)
 
 
 def make_report(folder: Path) -> list[Path]:

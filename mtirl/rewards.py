@@ -208,6 +208,10 @@ class LearnedReward(gym.Wrapper):
         self._terminal = loaded.run_spec.run.terminal
         self._context = reward_context(loaded, self.task, 1)
         self._obs: torch.Tensor | None = None
+        self._memo: dict[tuple[bytes, bytes, bytes, bool], float] | None = \
+            {} if spec.finite_states else None
+        """A finite suite's rewards by transition: its few transitions recur, and the frozen
+        reward of each is computed once (None for a continuous suite)."""
 
     @staticmethod
     def _as_obs(obs: Any) -> torch.Tensor:
@@ -241,6 +245,14 @@ class LearnedReward(gym.Wrapper):
             raise gym.error.ResetNeeded("call reset() before step()")
         obs, true_reward, terminated, truncated, info = self.env.step(action)
         next_obs = self._as_obs(obs)
-        reward = self.learned_reward(self._obs, action, next_obs, bool(terminated))
+        if self._memo is None:
+            reward = self.learned_reward(self._obs, action, next_obs, bool(terminated))
+        else:
+            key = (self._obs.numpy().tobytes(), np.asarray(action).tobytes(),
+                   next_obs.numpy().tobytes(), bool(terminated))
+            reward = self._memo.get(key)
+            if reward is None:
+                reward = self._memo[key] = self.learned_reward(self._obs, action, next_obs,
+                                                               bool(terminated))
         self._obs = next_obs
         return obs, reward, terminated, truncated, {**info, "true_reward": true_reward}

@@ -1,5 +1,7 @@
 import fcntl
 import os
+import shutil
+import tempfile
 
 import pytest
 import torch
@@ -21,6 +23,23 @@ def _isolated_cache(tmp_path_factory, monkeypatch):
 
 def pytest_configure(config):
     os.environ.setdefault("MTIRL_CACHE", "")
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker:
+        # each worker (pytest -n) its own temporary directory, its subprocesses' too: the tests
+        # that check what a maze build leaves there must not see another worker's build
+        path = tempfile.mkdtemp(prefix=f"mtirl-{worker}-")
+        os.environ["TMPDIR"] = path
+        tempfile.tempdir = None  # read TMPDIR again
+        config.stash[_WORKER_TMP] = path
+
+
+def pytest_unconfigure(config):
+    path = config.stash.get(_WORKER_TMP, None)
+    if path:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+_WORKER_TMP = pytest.StashKey[str]()
 
 
 def _shared_base(tmp_path_factory):

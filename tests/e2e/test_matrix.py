@@ -51,7 +51,8 @@ def test_matrix_file_variants_and_report(tmp_path):
 [matrix]
 suites = ["grid2"]
 seeds = "0-2"
-set = { "run.iterations" = 3, "run.envs_per_task" = 4, "run.eval_every" = 1 }
+set = { "run.iterations" = 3, "run.envs_per_task" = 4, "run.eval_every" = 1, "run.eval_trials" = 8, \
+"run.eval_all_starts" = false, "run.sinks" = "" }
 
 [variants.sgail]
 algo = "sgail"

@@ -84,15 +84,18 @@ def greedy_success(model, cells=None, seeds=()):
 def test_stable_baselines3_ppo_solves_the_task_on_the_learned_reward(sgail_run):
     """PPO sees only the learned reward; its greedy policy must then reach the goal at the run's
     own success bar (39/40), from random starts and from every start. Measured when written:
-    40/40 random starts and 107/108 of every start (20,480 steps, about 30 s).
+    40/40 random starts and 107/108 of every start (20,480 steps in 8 environments, 18 s).
 
     This checks that the wrapper serves an outside library and that the reward draws the agent
     to the goal of a terminating episode; it is no measure of the reward's shape: the reward of
     the 2-iteration run, negative on every state, gave 40/40 and 108/108 with these settings."""
     sb3 = pytest.importorskip("stable_baselines3")
     assert load_run(sgail_run).iteration == 60
-    env = LearnedReward(gym.make(ENV), sgail_run, TOP_RIGHT)
-    model = sb3.PPO("MlpPolicy", env, n_steps=1024, batch_size=256, n_epochs=10, gamma=0.95,
+    from stable_baselines3.common.env_util import make_vec_env
+
+    loaded = load_run(sgail_run)
+    env = make_vec_env(lambda: LearnedReward(gym.make(ENV), loaded, TOP_RIGHT), n_envs=8, seed=0)
+    model = sb3.PPO("MlpPolicy", env, n_steps=128, batch_size=256, n_epochs=10, gamma=0.95,
                     learning_rate=1e-3, policy_kwargs={"net_arch": [64, 64]}, seed=0,
                     device="cpu", verbose=0)
     model.learn(20 * 1024)
