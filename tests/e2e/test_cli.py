@@ -34,6 +34,12 @@ def test_list_without_check_imports_neither_torch_nor_any_plugin():
     assert "HEAVY []" in out.stdout, out.stdout + out.stderr
 
 
+def test_check_runs_a_suites_checks_and_says_how_many_passed():
+    result = runner.invoke(app, ["check", "grid2"], terminal_width=200)
+    assert result.exit_code == 0, result.output
+    assert "the expert achieves every task" in result.output and " 0 failed" in result.output
+
+
 def test_describe_prints_fields_with_defaults_and_docs():
     result = runner.invoke(app, ["describe", "sgail"], terminal_width=200)
     assert result.exit_code == 0, result.output

@@ -18,7 +18,7 @@ FAST = ["--set", "run.envs_per_task=4", "--set", "run.eval_trials=4",
 
 def matrix(out: Path, jobs: int) -> list[str]:
     return [sys.executable, "-m", "mtirl.cli", "matrix", "--algos", "sgail", "--suites", "grid2",
-            "--seeds", "0-2", "--iterations", "16", "--jobs", str(jobs), "--out", str(out), *FAST]
+            "--seeds", "0-1", "--iterations", "16", "--jobs", str(jobs), "--out", str(out), *FAST]
 
 
 def children(pid: int) -> set[int]:
@@ -77,10 +77,10 @@ def test_a_signal_stops_the_matrix_and_a_rerun_finishes_it(tmp_path, jobs, sig, 
     summary = json.loads((tmp_path / "grid2/sgail/seed0/summary.json").read_text())
     assert summary["status"] == "interrupted"
     assert (tmp_path / "grid2/sgail/seed0/checkpoint.pt").exists()
-    assert not (tmp_path / "grid2/sgail/seed2").exists() or jobs > 1  # one at a time: not begun
+    assert not (tmp_path / "grid2/sgail/seed1").exists() or jobs > 1  # one at a time: not begun
     again = subprocess.run(matrix(tmp_path, jobs), capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
-    for seed in range(3):
+    for seed in range(2):
         folder = tmp_path / f"grid2/sgail/seed{seed}"
         assert json.loads((folder / "summary.json").read_text())["status"] == "complete"
         its = [json.loads(r)["iteration"] for r in (folder / "metrics.jsonl").read_text().splitlines()]

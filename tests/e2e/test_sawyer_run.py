@@ -66,11 +66,9 @@ def test_gymnasium_ids_per_task():
         env.close()
 
 
-def test_cli_check_passes_and_a_bad_jitter_is_one_line(tmp_path):
-    ok = subprocess.run([sys.executable, "-m", "mtirl.cli", "check", "mw-push2"],
-                        capture_output=True, text=True, timeout=300)
-    assert ok.returncode == 0, ok.stdout + ok.stderr
-    assert "0 failed" in ok.stdout
+def test_a_bad_jitter_is_one_line(tmp_path):
+    """(`mtirl check mw-push2`'s checks are tests/contract/test_conformance.py's; the command
+    itself is tested on grid2 in tests/e2e/test_cli.py.)"""
     bad = subprocess.run([sys.executable, "-m", "mtirl.cli", "run", "--algo", "sgail", "--suite",
                           "mw-push2", "--set", "suite.object_jitter=0.2", "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=300)

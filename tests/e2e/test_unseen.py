@@ -15,7 +15,7 @@ from mtirl_tasks.reacher_ring import ReacherRing, held_out_angles, train_angles
 from mtirl_tasks.settings import ReacherRingConfig
 
 from mtirl.api import SuiteSpec, TaskSpec
-from mtirl.errors import ConfigError, MtirlError
+from mtirl.errors import ConfigError, MtirlError, UnsupportedError
 from mtirl.record import read_tree
 from mtirl.retrain import Retrain, check_compatible, execute_retrain, resolve_retrain
 from mtirl.runner import algorithm_context, execute, resolve
@@ -142,10 +142,12 @@ def test_held_out_evaluation_leaves_the_training_tasks_numbers_alone(ring_runs):
 
 
 def test_a_method_that_cannot_take_a_new_task_is_refused_in_one_line(tmp_path):
-    for algo in ("airl", "infogail"):
-        done = cli("run", "--algo", algo, "--suite", "reacher-ring", "--iterations", "1",
-                   "--out", str(tmp_path))
-        assert_one_line(done, 2, algo, "descriptors")
+    done = cli("run", "--algo", "airl", "--suite", "reacher-ring", "--iterations", "1",
+               "--out", str(tmp_path))
+    assert_one_line(done, 2, "airl", "descriptors")
+    for algo in ("gail", "infogail"):  # the same refusal, before anything is written
+        with pytest.raises(UnsupportedError, match=f"{algo} cannot run on reacher-ring"):
+            execute(resolve(algo, "reacher-ring", 0, {}, iterations=1), tmp_path)
     assert not (tmp_path / "reacher-ring").exists()  # nothing was written
 
 
