@@ -8,5 +8,5 @@ mtirl matrix --file results/unseen-situations/unseen.toml --suites reacher-ring 
   --iterations 100 --jobs 1 --out "$out"
 # the second family: maze-goals, S-GAIL and BC
 mtirl matrix --file results/unseen-situations/maze-goals.toml --suites maze-goals \
-  --iterations 40 --jobs 1 --out "$out"
+  --iterations 20 --jobs 1 --out "$out"
 python results/unseen-situations/make_tables.py "$out" results/unseen-situations
