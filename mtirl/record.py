@@ -226,8 +226,10 @@ def blueprint(spec: SuiteSpec, *, has_scene: bool, has_values: bool,
     if training or train_success:
         views = ([_series(train_success, "training success", unit_range=True)]
                  if train_success else [])
+        # an accuracy is a share: on the 0-1 axis it gets the 0 and 1 labels, where the viewer's
+        # own range drew none in a small plot
         views += [_series([p], _title(p.removeprefix("train/"), units, spaced=False),
-                          legend=False)
+                          unit_range=p.endswith("accuracy"), legend=False)
                   for p in sorted(training)]
         tabs.append(tiles(views, columns=4, name="training"))
     measures: dict[str, list[str]] = {}
@@ -318,8 +320,9 @@ def read_tree(path: Path) -> dict[str, Any]:
 
 def read_layout(path: Path) -> list[dict[str, Any]]:
     """The views of the newest blueprint in a recording file, as dicts with ``name``,
-    ``origin``, ``kind`` (``TimeSeries``, ``2D``) and ``contents`` (query lines); for tests and
-    tools (the viewer applies the newest default blueprint)."""
+    ``origin``, ``kind`` (``TimeSeries``, ``2D``), ``contents`` (query lines) and, for a plot
+    with a fixed y axis, ``y_range``; for tests and tools (the viewer applies the newest default
+    blueprint)."""
     return list(_views(_newest_blueprint(path)).values())
 
 
@@ -337,6 +340,9 @@ def _views(newest: list[tuple[str, Any]]) -> dict[str, dict[str, Any]]:
         elif "ViewContents:query" in cols:
             views.setdefault(entity.rsplit("/", 1)[0], {})["contents"] = list(
                 batch.column("ViewContents:query").to_pylist()[-1])
+        elif "ScalarAxis:range" in cols:
+            views.setdefault(entity.rsplit("/", 1)[0], {})["y_range"] = tuple(
+                float(v) for v in np.ravel(batch.column("ScalarAxis:range").to_pylist()[-1]))
     return views
 
 

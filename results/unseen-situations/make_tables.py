@@ -25,7 +25,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-NAME = re.compile(r"(?P<method>.+)-k(?P<k>\d+)$")
+NAME = re.compile(r"(?P<method>.+?)-k(?P<k>\d+)(?:-arc(?P<arc>\d+))?$")
 BAR = 36 / 40
 
 
@@ -34,8 +34,9 @@ def angle(task: str) -> float:
     return float(task[1:])
 
 
-def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
-    found: dict[tuple[str, int], list[dict]] = {}
+def collect(runs: Path) -> dict[tuple[str, int, float], list[dict]]:
+    """The complete reacher-ring runs under `runs`, by (method, K, arc) from their label."""
+    found: dict[tuple[str, int, float], list[dict]] = {}
     for path in sorted(runs.glob("**/summary.json")):
         s = json.loads(path.read_text())
         m = NAME.match(s.get("label", ""))
@@ -43,13 +44,13 @@ def collect(runs: Path) -> dict[tuple[str, int], list[dict]]:
                 or "source" in s:  # a retrain (see retrains())
             continue
         config = json.loads((path.parent / "config.json").read_text())
-        found.setdefault((m["method"], int(m["k"])), []).append({
+        arc = float(config.get("suite_config", {}).get("arc", 360.0))
+        found.setdefault((m["method"], int(m["k"]), arc), []).append({
             "seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
             "held": {n: f["success"] for n, f in s["held_out"].items()},
             "held_final_distance": {n: f.get("final_distance") for n, f in s["held_out"].items()},
             "first_bar": (s.get("first_bar") or {}).get("iteration"),
-            "iterations": s["iterations"], "wall": s["wall_time"],
-            "arc": config.get("suite_config", {}).get("arc", 360.0)})
+            "iterations": s["iterations"], "wall": s["wall_time"], "arc": arc})
     return found
 
 
@@ -119,7 +120,7 @@ def retrains(runs: Path) -> list[dict]:
     return found
 
 
-def polar(method: str, k: int, entries: list[dict], out: Path) -> Path:
+def polar(method: str, k: int, arc: float, entries: list[dict], out: Path) -> Path:
     names = sorted(entries[0]["held"], key=angle)
     median = [statistics.median(e["held"][n] for e in entries) for n in names]
     theta = np.deg2rad([(i + 0.5) * 360 / len(names) for i in range(len(names))])
@@ -135,16 +136,68 @@ def polar(method: str, k: int, entries: list[dict], out: Path) -> Path:
     ax.plot(np.linspace(0, 2 * np.pi, 200), np.full(200, BAR), ":", color="grey",
             label="36/40")
     ax.set_ylim(0, 1.05)
-    ax.set_title(f"reacher-ring, {method}, K = {k}: greedy success", fontsize=10)
+    arc_text = "" if arc >= 360 else f", training arc {arc:g} degrees"
+    ax.set_title(f"reacher-ring, {method}, K = {k}{arc_text}: greedy success", fontsize=10)
     ax.legend(loc="lower center", bbox_to_anchor=(0.5, -0.32), fontsize=8, frameon=False)
     fig.tight_layout()
-    path = out / f"polar-{method}-k{k}.png"
+    path = out / f"polar-{method}-k{k}{'' if arc >= 360 else f'-arc{arc:g}'}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def reacher_section(found: dict[tuple[str, int], list[dict]], out: Path) -> list[str]:
+def held_fraction(e: dict) -> float:
+    """The share of a run's held-out tasks at or above 36/40."""
+    return sum(v >= BAR - 1e-6 for v in e["held"].values()) / len(e["held"])
+
+
+def against_k(found: dict[tuple[str, int, float], list[dict]], out: Path) -> list[str]:
+    """Success against K on the whole circle: per method and K the median over seeds of the
+    held-out mean and of the held-out angles at 36/40 (table lines; the figure written)."""
+    whole = {key: e for key, e in found.items() if key[2] >= 360}
+    methods = sorted({m for m, _, _ in whole})
+    ks = sorted({k for _, k, _ in whole})
+    lines = ["### Success against the number of training angles K (whole circle)", "",
+             "Median over seeds (min-max in brackets) of the held-out mean greedy success and of "
+             "the number of the 16 held-out angles at 36/40 or more; the training tasks' mean "
+             "beside them.", "",
+             "| method | K | seeds | training tasks | held-out tasks | held-out >= 36/40 |",
+             "|---|---|---|---|---|---|"]
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    for method in methods:
+        xs, ys, lo, hi = [], [], [], []
+        for k in ks:
+            entries = whole.get((method, k, 360.0))
+            if not entries:
+                continue
+            train = [statistics.mean(e["train"].values()) for e in entries]
+            held = [statistics.mean(e["held"].values()) for e in entries]
+            count = [round(16 * held_fraction(e)) for e in entries]
+            lines.append(f"| {method} | {k} | {len(entries)} | {statistics.median(train):.2f} | "
+                         f"{statistics.median(held):.2f} ({min(held):.2f}-{max(held):.2f}) | "
+                         f"{statistics.median(count):g}/16 ({min(count)}-{max(count)}) |")
+            xs.append(k)
+            ys.append(statistics.median(held))
+            lo.append(min(held))
+            hi.append(max(held))
+        if xs:
+            ax.plot(xs, ys, "o-", label=method)
+            ax.fill_between(xs, lo, hi, alpha=0.2)
+    ax.axhline(BAR, ls=":", color="grey", label="36/40")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(ks, [str(k) for k in ks])
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("training angles K")
+    ax.set_ylabel("held-out greedy success")
+    ax.set_title("reacher-ring: 16 held-out angles (median of seeds, band min-max)", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "success-against-k.png", dpi=110)
+    plt.close(fig)
+    return lines + [""]
+
+
+def reacher_section(found: dict[tuple[str, int, float], list[dict]], out: Path) -> list[str]:
     """The reacher-ring table, each held-out angle's median, and the polar plots (written)."""
     lines = ["## reacher-ring: held-out target angles", "",
              "Final greedy success on 40 random starts per task: the mean over the K training "
@@ -153,7 +206,7 @@ def reacher_section(found: dict[tuple[str, int], list[dict]], out: Path) -> list
              "| method | K | arc | seed | training tasks | held-out tasks | held-out >= 36/40 | "
              "first bar (training) | iterations | wall (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for (method, k), entries in sorted(found.items()):
+    for (method, k, _), entries in sorted(found.items()):
         for e in sorted(entries, key=lambda e: e["seed"]):
             held = list(e["held"].values())
             lines.append(f"| {method} | {k} | {e['arc']:g} | {e['seed']} | "
@@ -161,13 +214,15 @@ def reacher_section(found: dict[tuple[str, int], list[dict]], out: Path) -> list
                          f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
                          f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
                          f"{e['iterations']} | {e['wall']:.0f} |")
-    lines += ["", "### Each held-out angle (median over seeds, successes out of 40)", ""]
-    for (method, k), entries in sorted(found.items()):
+    lines += [""] + against_k(found, out)
+    lines += ["### Each held-out angle (median over seeds, successes out of 40)", ""]
+    for (method, k, arc), entries in sorted(found.items()):
         names = sorted(entries[0]["held"], key=angle)
-        lines += [f"**{method}, K = {k}** ({len(entries)} seed{'s' * (len(entries) > 1)}): "
+        arc_text = "" if arc >= 360 else f", arc {arc:g}"
+        lines += [f"**{method}, K = {k}{arc_text}** ({len(entries)} seed{'s' * (len(entries) > 1)}): "
                   + ", ".join(f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
                               for n in names), ""]
-        polar(method, k, entries, out)
+        polar(method, k, arc, entries, out)
     return lines
 
 

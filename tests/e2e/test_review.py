@@ -85,6 +85,11 @@ def test_views_by_quantity_with_success_on_a_unit_axis_in_task_colours(grid_and_
               if str(c.entity_path).endswith("/ScalarAxis")
               for v in c.to_record_batch().column("ScalarAxis:range").to_pylist()]
     assert any(np.allclose(np.ravel(r), [-0.05, 1.05]) for r in ranges)
+    # success and the discriminator's accuracy on that axis (the viewer's own range left a small
+    # accuracy plot without a y label); a loss keeps the viewer's range
+    for name in ("greedy success", "success sampled", "disc/accuracy"):
+        assert views[name]["y_range"] == pytest.approx((-0.05, 1.05)), name
+    assert "y_range" not in views["disc/loss"] and "y_range" not in views["return"]
 
 
 def test_every_rendered_episode_is_its_own_entity_on_the_frame_timeline(grid_and_reacher):
