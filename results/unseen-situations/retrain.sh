@@ -6,7 +6,7 @@
 # repository root):
 #   bash results/unseen-situations/retrain.sh [SOURCE_RUN] [ITERATIONS] [ANGLES]
 set -euo pipefail
-src=${1:-runs/unseen100/reacher-ring/sgail-k8/seed0}
+src=${1:-runs/unseen/reacher-ring/sgail-k8/seed0}
 iterations=${2:-80}
 angles=${3:-11.25,326.25}
 for reward in learned constant true; do

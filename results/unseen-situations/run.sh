@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # reacher-ring: success on 16 held-out target angles against the number of training angles K,
-# for S-GAIL, cGAIL and BC, 3 seeds each, one training at a time; then the table and the polar
-# plots. Usage (from the repository root): bash results/unseen-situations/run.sh [OUT]
+# for S-GAIL, cGAIL and BC, and S-GAIL and BC with K = 8 on a 90-degree arc (extrapolation), 3
+# seeds each, one training at a time; then maze-goals; then the tables and the plots.
+# Usage (from the repository root): bash results/unseen-situations/run.sh [OUT]
 set -euo pipefail
 out=${1:-runs/unseen}
 mtirl matrix --file results/unseen-situations/unseen.toml --suites reacher-ring \
