@@ -146,9 +146,9 @@ def polar(method: str, k: int, arc: float, entries: list[dict], out: Path) -> Pa
     return path
 
 
-def held_fraction(e: dict) -> float:
-    """The share of a run's held-out tasks at or above 36/40."""
-    return sum(v >= BAR - 1e-6 for v in e["held"].values()) / len(e["held"])
+def held_at_bar(e: dict) -> int:
+    """How many of a run's held-out tasks reached 36/40."""
+    return sum(v >= BAR - 1e-6 for v in e["held"].values())
 
 
 def against_k(found: dict[tuple[str, int, float], list[dict]], out: Path) -> list[str]:
@@ -172,7 +172,7 @@ def against_k(found: dict[tuple[str, int, float], list[dict]], out: Path) -> lis
                 continue
             train = [statistics.mean(e["train"].values()) for e in entries]
             held = [statistics.mean(e["held"].values()) for e in entries]
-            count = [round(16 * held_fraction(e)) for e in entries]
+            count = [held_at_bar(e) for e in entries]
             lines.append(f"| {method} | {k} | {len(entries)} | {statistics.median(train):.2f} | "
                          f"{statistics.median(held):.2f} ({min(held):.2f}-{max(held):.2f}) | "
                          f"{statistics.median(count):g}/16 ({min(count)}-{max(count)}) |")
@@ -211,7 +211,7 @@ def reacher_section(found: dict[tuple[str, int, float], list[dict]], out: Path) 
             held = list(e["held"].values())
             lines.append(f"| {method} | {k} | {e['arc']:g} | {e['seed']} | "
                          f"{statistics.mean(e['train'].values()):.2f} | {statistics.mean(held):.2f} | "
-                         f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
+                         f"{held_at_bar(e)}/{len(held)} | "
                          f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
                          f"{e['iterations']} | {e['wall']:.0f} |")
     lines += [""] + against_k(found, out)
@@ -247,7 +247,7 @@ def main(runs: Path, out: Path) -> None:
                 held = list(e["held"].values())
                 lines.append(f"| {method} | {e['seed']} | {statistics.mean(e['train'].values()):.2f} "
                              f"| {statistics.mean(held):.2f} | "
-                             f"{sum(v >= BAR - 1e-6 for v in held)}/{len(held)} | "
+                             f"{held_at_bar(e)}/{len(held)} | "
                              f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
                              f"{e['iterations']} | {e['wall']:.0f} |")
         lines.append("")
