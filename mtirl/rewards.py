@@ -245,14 +245,13 @@ class LearnedReward(gym.Wrapper):
             raise gym.error.ResetNeeded("call reset() before step()")
         obs, true_reward, terminated, truncated, info = self.env.step(action)
         next_obs = self._as_obs(obs)
-        if self._memo is None:
+        key = None if self._memo is None else (
+            self._obs.numpy().tobytes(), np.asarray(action).tobytes(), next_obs.numpy().tobytes(),
+            bool(terminated))
+        reward = None if key is None else self._memo.get(key)
+        if reward is None:
             reward = self.learned_reward(self._obs, action, next_obs, bool(terminated))
-        else:
-            key = (self._obs.numpy().tobytes(), np.asarray(action).tobytes(),
-                   next_obs.numpy().tobytes(), bool(terminated))
-            reward = self._memo.get(key)
-            if reward is None:
-                reward = self._memo[key] = self.learned_reward(self._obs, action, next_obs,
-                                                               bool(terminated))
+            if key is not None:
+                self._memo[key] = reward
         self._obs = next_obs
         return obs, reward, terminated, truncated, {**info, "true_reward": true_reward}
