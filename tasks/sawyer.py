@@ -61,6 +61,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from mtirl_tasks._rendering import EpisodeRenderer
+from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv, batched
 from mtirl_tasks.settings import SawyerConfig
 
 from mtirl.api import Policy, Scene, Suite, SuiteSpec, TaskSpec, goal_distances, register_task_envs
@@ -396,11 +397,17 @@ class SawyerSuite(Suite):
         c = self.config
         for task in SUITE_TASKS[self.name]():
             check_configuration(task, c.object_jitter)
+        if c.stepping == "batched" and not batched(SUITE_TASKS[self.name]()):
+            missing = sorted({t.env_name for t in SUITE_TASKS[self.name]()} - set(KERNELS))
+            raise MtirlError(f"{self.name}: suite.stepping=batched has no kernel for "
+                             f"{', '.join(missing)}; use suite.stepping=metaworld")
         self.spec = SuiteSpec(
             name=self.name, tasks=TASK_SPECS[self.name],
             observation_space=gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32),
             action_space=gym.spaces.Box(-1.0, 1.0, (4,), np.float32), horizon=c.horizon)
         self._renderer = EpisodeRenderer(self.name)
+        self.batched = c.stepping == "batched" or (c.stepping == "auto"
+                                                   and batched(SUITE_TASKS[self.name]()))
 
     def _kwargs(self) -> dict[str, Any]:
         c = self.config
@@ -414,8 +421,17 @@ class SawyerSuite(Suite):
 
         return {"mujoco": mujoco.__version__, "metaworld": version("metaworld")}
 
-    def make_env(self, envs_per_task: int, seed: int) -> WorkerVectorEnv:
+    def make_env(self, envs_per_task: int, seed: int) -> WorkerVectorEnv | SawyerBatchVectorEnv:
+        """``suite.stepping=batched``: a :class:`~mtirl_tasks._sawyer_batch.SawyerBatchVectorEnv`
+        (the same episodes as Meta-World's environments, at several times the speed);
+        ``metaworld``: Meta-World's environments in a :class:`~mtirl.vector.WorkerVectorEnv`."""
         task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
+        if self.batched:
+            kwargs = self._kwargs()
+            env = SawyerBatchVectorEnv(lambda t: SawyerTaskEnv(t, **kwargs), task_ids,
+                                       threads=self.config.threads)
+            env.reset(seed=seed)
+            return env
         factories = [functools.partial(SawyerTaskEnv, int(t), **self._kwargs()) for t in task_ids]
         workers = min(self.config.workers, len(task_ids) // MIN_SLOTS_PER_WORKER)
         env = WorkerVectorEnv(factories, task_ids, workers=workers, preload=[__name__])

@@ -126,10 +126,20 @@ class SawyerConfig:
         10.0, "observed positions (hand, objects) multiplied by this: 10 (default) gives "
         "decimetres, so the few millimetres that separate a success at the 5 cm radius from a "
         "miss are a visible difference to the networks; 1 = Meta-World's metres", gt=0.0)
-    workers: int = param(2, "processes stepping the environments (0 = this process; vector envs "
-                         "of fewer than 8 slots always run here)", ge=0)
+    stepping: Literal["auto", "batched", "metaworld"] = param(
+        "auto", "batched: every slot's physics on threads and the observations, rewards and "
+        "successes in array operations (tasks/_sawyer_batch.py; the same episodes; reach-v3 and "
+        "push-v3 only); metaworld: Meta-World's own environments, in `workers` processes (the "
+        "reference); auto: batched where every task of the suite has a kernel (mw-reach2, "
+        "mw-push2), else metaworld (mw-mt10)", choices=("auto", "batched", "metaworld"))
+    threads: int = param(0, "threads stepping the batched slots (0 = the cores the run may use, "
+                         "at most 2); the episodes do not depend on it", ge=0)
+    workers: int = param(2, "processes stepping Meta-World's environments with stepping=metaworld "
+                         "(0 = this process; vector envs of fewer than 8 slots always run here)",
+                         ge=0)
     camera: str = param("corner", "Meta-World camera for rendered episodes (corner, corner2, "
                         "corner3, topview, behindGripper, gripperPOV)")
     render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
     render_stride: int = param(2, "render every k-th step of an episode (a frame costs ~30 ms "
                                "in software OpenGL; the last step is always drawn)", ge=1)
+

@@ -104,7 +104,7 @@ def test_success_terminates_and_the_slot_is_not_stepped_again():
 def test_workers_step_exactly_as_this_process():
     runs = []
     for workers in (0, 2):
-        suite = MWPush2(SawyerConfig(horizon=30, workers=workers))
+        suite = MWPush2(SawyerConfig(horizon=30, workers=workers, stepping="metaworld"))
         env = suite.make_env(4, seed=7)  # 8 slots: two workers of four
         assert env.workers == workers
         rng = np.random.default_rng(0)
