@@ -18,6 +18,8 @@ Everything is measured in this one invocation, one thing at a time. Rates are me
 - collection: ``mtirl.rollout.collect`` with S-GAIL's initial policy (policy forward passes
   and the padding bookkeeping included); training: S-GAIL's collect + update loop with the
   run defaults (no evaluation, no recording), both as environment steps per second.
+- limit: one iteration's environment steps over the update's one-thread floor plus the time bare
+  two-core mj_step takes for those steps; training / limit is how much of it training keeps.
 - update floor: the multiply-adds of every forward and backward pass of one S-GAIL update
   (counted from the networks' layer sizes and the batch's rows; a backward pass counts as two
   forward passes, a Hessian-vector product of TRPO as four) at the measured float32 matmul rate
@@ -47,7 +49,8 @@ from mtirl.rollout import collect
 from mtirl.runner import resolve
 
 SUITES = ("grid2", "reacher2", "reacher2+suite.stepping=threads", "maze2",
-          "maze2+suite.stepping=threads", "maze4", "mw-reach2", "mw-push2", "mw-mt10")
+          "maze2+suite.stepping=threads", "maze4", "mw-reach2", "mw-reach2+suite.stepping=metaworld",
+          "mw-push2", "mw-push2+suite.stepping=metaworld", "mw-mt10")
 """Rows: a suite, optionally with ``+key=value`` overrides."""
 MUJOCO = {"reacher2", "maze2", "maze4", "mw-reach2", "mw-push2", "mw-mt10"}
 
@@ -151,7 +154,16 @@ def loop_rates(suite_name: str, iterations: int,
     collect_s, update_s = sum(r["collect_s"] for r in rows), sum(r["update_s"] for r in rows)
     return {"collection": steps / collect_s, "training": steps / (collect_s + update_s),
             "update_share": update_s / (collect_s + update_s),
-            "update_ms_per_iteration": 1000 * update_s / iterations}
+            "update_ms_per_iteration": 1000 * update_s / iterations,
+            "steps_per_iteration": steps / iterations}
+
+
+def limit_rate(steps_per_iteration: float, floor_s: float, bare_2cores: float | None) -> float:
+    """The machine's limit for the same work, environment steps per second: one iteration's
+    steps over the update's one-thread FLOP floor plus the time bare two-core ``mj_step`` takes
+    for those steps (none for a suite without MuJoCo)."""
+    physics_s = steps_per_iteration / bare_2cores if bare_2cores else 0.0
+    return steps_per_iteration / (floor_s + physics_s)
 
 
 # -- the update's floor -------------------------------------------------------------------------
@@ -250,18 +262,22 @@ def main() -> None:
             row |= bare[base]
         row["env"] = spread([env_rate(name) for _ in range(args.repeats)])
         loops = [loop_rates(name, args.iterations) for _ in range(args.repeats)]
-        for key in ("collection", "training", "update_share", "update_ms_per_iteration"):
+        for key in ("collection", "training", "update_share", "update_ms_per_iteration",
+                    "steps_per_iteration"):
             row[key] = spread([x[key] for x in loops])
         if name in ("grid2", "reacher2"):
             fast = [loop_rates(name, args.iterations, {"run.update_threads": "0"})
                     for _ in range(args.repeats)]
             for key in ("training", "update_ms_per_iteration"):
                 row[f"{key}_update_threads_0"] = spread([x[key] for x in fast])
-            flops = update_flops(name)
-            row["update_flops"] = flops
-            total = sum(flops.values())
-            row["update_floor_ms"] = {
-                t: 1000 * total / (result["matmul_gflops"][t] * 1e9) for t in result["matmul_gflops"]}
+        flops = update_flops(name)
+        row["update_flops"] = flops
+        total = sum(flops.values())
+        row["update_floor_ms"] = {
+            t: 1000 * total / (result["matmul_gflops"][t] * 1e9) for t in result["matmul_gflops"]}
+        bare2 = row.get("bare_2cores", {}).get("median")
+        row["limit"] = limit_rate(row["steps_per_iteration"]["median"],
+                                  row["update_floor_ms"]["1 thread"] / 1000, bare2)
         result["suites"][name] = {"command": result["command"],
                                   "matmul_gflops": result["matmul_gflops"]} | row
         print(name, {k: (v["median"] if isinstance(v, dict) and "median" in v else v)
@@ -302,15 +318,20 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
                   f"{mm['1 thread']:.1f} GFLOP/s on 1 thread, {mm['2 threads']:.1f} on 2)")
     md += ["",
           "| suite | bare mj_step, 1 core | bare mj_step, 2 cores | suite env | collection | "
-          "training | training / bare 2 cores | collection / bare 2 cores | update share | "
-          "where the time goes |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+          "training | limit | training / limit | training / bare 2 cores | "
+          "collection / bare 2 cores | update share | where the time goes |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for name, r in result["suites"].items():
         bare2 = r.get("bare_2cores")
         frac_t = f"{r['training']['median'] / bare2['median']:.0%}" if bare2 else "-"
         frac_c = f"{r['collection']['median'] / bare2['median']:.0%}" if bare2 else "-"
+        limit = f"{r['limit']:,.0f}" if "limit" in r else "-"
+        frac_l = f"{r['training']['median'] / r['limit']:.0%}" if "limit" in r else "-"
         md.append(f"| {name} | {cell(r.get('bare_1core'))} | {cell(bare2)} | {cell(r['env'])} | "
-                  f"{cell(r['collection'])} | {cell(r['training'])} | {frac_t} | {frac_c} | "
-                  f"{r['update_share']['median']:.0%} | {held_back(r)} |")
+                  f"{cell(r['collection'])} | {cell(r['training'])} | {limit} | {frac_l} | "
+                  f"{frac_t} | {frac_c} | {r['update_share']['median']:.0%} | {held_back(r)} |")
+    md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread + those "
+           "steps at bare two-core mj_step): what this machine could do for the same work."]
     md += ["", "## The update's floor (S-GAIL, one iteration at the suite's default batch)", "",
            "| suite | update FLOPs | floor at 1 thread (ms) | measured, 1 thread (ms) | "
            "floor at 2 threads (ms) | measured, `run.update_threads=0` (ms) | training, "
@@ -320,10 +341,11 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
             continue
         total = sum(r["update_flops"].values())
         fl = r["update_floor_ms"]
+        fast = r.get("update_ms_per_iteration_update_threads_0")
+        fast_ms = f"{fast['median']:.0f}" if fast else "-"
         md.append(f"| {name} | {total / 1e9:.2f} G | {fl['1 thread']:.0f} | "
                   f"{r['update_ms_per_iteration']['median']:.0f} | {fl['2 threads']:.0f} | "
-                  f"{r['update_ms_per_iteration_update_threads_0']['median']:.0f} | "
-                  f"{cell(r['training_update_threads_0'])} |")
+                  f"{fast_ms} | {cell(r.get('training_update_threads_0'))} |")
     for name, r in result["suites"].items():
         if "update_flops" in r:
             total = sum(r["update_flops"].values())

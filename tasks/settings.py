@@ -128,10 +128,10 @@ class SawyerConfig:
         "miss are a visible difference to the networks; 1 = Meta-World's metres", gt=0.0)
     stepping: Literal["auto", "batched", "metaworld"] = param(
         "auto", "batched: every slot's physics on threads and the observations, rewards and "
-        "successes in array operations (tasks/_sawyer_batch.py; the same episodes; reach-v3 and "
-        "push-v3 only); metaworld: Meta-World's own environments, in `workers` processes (the "
-        "reference); auto: batched where every task of the suite has a kernel (mw-reach2, "
-        "mw-push2), else metaworld (mw-mt10)", choices=("auto", "batched", "metaworld"))
+        "successes in array operations (tasks/_sawyer_batch.py; the same episodes); metaworld: "
+        "Meta-World's own environments, in `workers` processes (the reference); auto: batched "
+        "where every task of the suite has a kernel there (all ten MT10 environments do), else "
+        "metaworld", choices=("auto", "batched", "metaworld"))
     threads: int = param(0, "threads stepping the batched slots (0 = the cores the run may use, "
                          "at most 2); the episodes do not depend on it", ge=0)
     workers: int = param(2, "processes stepping Meta-World's environments with stepping=metaworld "

@@ -1,4 +1,4 @@
-"""mw-reach2's and mw-push2's batched stepping against Meta-World's own environments: the same
+"""The Meta-World suites' batched stepping against Meta-World's own environments: the same
 episodes for the same actions (benchmarks/sawyer_batch_check.py runs the same comparison at 20
 starts per task and 500 steps)."""
 
@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from mtirl_tasks._sawyer_batch import SawyerBatchVectorEnv, compare_with_metaworld
+from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv, compare_with_metaworld
 from mtirl_tasks.sawyer import MWMT10, MWPush2, MWReach2
 from mtirl_tasks.settings import SawyerConfig
 
@@ -14,15 +14,16 @@ from mtirl.errors import MtirlError
 from mtirl.vector import WorkerVectorEnv
 
 
-@pytest.mark.parametrize("suite", ["mw-reach2", "mw-push2"])
-def test_the_same_episodes_as_metaworld_step_for_step(suite: str) -> None:
-    """Observations, terminations, truncations, success and position equal bit for bit; the
-    reward within 2 units in the last place (Meta-World takes norms with ``np.linalg.norm``, a
-    BLAS dot product; the batch sums the three squares in order)."""
-    result = compare_with_metaworld(suite, starts=3, steps=120, seed=4)
+@pytest.mark.parametrize(("suite", "starts"), [("mw-reach2", 3), ("mw-push2", 3), ("mw-mt10", 2)])
+def test_the_same_episodes_as_metaworld_step_for_step(suite: str, starts: int) -> None:
+    """Two episodes per slot (the second from each slot's continuing stream, with the single
+    reset_model): observations, terminations, truncations, success and position equal bit for
+    bit; the reward within 2 units in the last place (Meta-World takes norms with
+    ``np.linalg.norm``, a BLAS dot product; the batch sums the three squares in order)."""
+    result = compare_with_metaworld(suite, starts=starts, steps=120, seed=4)
     assert result["reward_ulps"] <= 2
     assert result["terminations"] >= 2  # the scripted slots succeeded and ended their episodes
-    assert result["slot_steps"] > 200
+    assert result["slot_steps"] > 400
 
 
 def test_threads_do_not_change_the_episodes() -> None:
@@ -41,15 +42,17 @@ def test_threads_do_not_change_the_episodes() -> None:
         np.testing.assert_array_equal(a, b)
 
 
-def test_stepping_auto_batches_where_every_task_has_a_kernel() -> None:
-    assert MWReach2().batched and MWPush2().batched
-    assert not MWMT10().batched  # eight of its ten environments have no kernel
+def test_stepping_auto_batches_where_every_task_has_a_kernel(monkeypatch) -> None:
+    assert MWReach2().batched and MWPush2().batched and MWMT10().batched
     assert not MWPush2(SawyerConfig(stepping="metaworld")).batched
     env = MWReach2(SawyerConfig(horizon=5, stepping="metaworld")).make_env(1, seed=0)
     assert isinstance(env, WorkerVectorEnv)
     env.close()
+    monkeypatch.delitem(KERNELS, "door-open-v3")  # a task without a kernel: auto falls back
+    assert not MWMT10().batched and MWPush2().batched
 
 
-def test_batched_stepping_is_refused_where_a_task_has_no_kernel() -> None:
-    with pytest.raises(MtirlError, match="no kernel for .*door-open-v3.*suite.stepping=metaworld"):
+def test_batched_stepping_is_refused_where_a_task_has_no_kernel(monkeypatch) -> None:
+    monkeypatch.delitem(KERNELS, "door-open-v3")
+    with pytest.raises(MtirlError, match="no kernel for door-open-v3; use suite.stepping=metaworld"):
         MWMT10(SawyerConfig(stepping="batched"))
