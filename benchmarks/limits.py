@@ -93,17 +93,56 @@ def bare_rate(suite_name: str, slots: int, steps: int) -> float:
     return len(pairs) * steps / (time.perf_counter() - start)
 
 
-def _bare_worker(suite_name: str, slots: int, steps: int, barrier: Any, out: Any) -> None:
+def sawyer_physics_rate(suite_name: str, slots: int, steps: int, start: Any = None) -> float:
+    """Environment steps per second of the MuJoCo calls alone that one Meta-World step makes,
+    with random actions from the suite's own start states: mocap moved by the action (clipped
+    to its box), the gripper's controls, ``mj_step(model, data, frame_skip)`` and the
+    ``mj_forward`` after it; no observation, no reward. The same physics the suite's env steps,
+    where :func:`bare_rate` steps from rest with zero controls (a cheaper simulation: no arm
+    motion, no contacts)."""
+    import mujoco
+    from mtirl_tasks.sawyer import SUITE_TASKS, SawyerTaskEnv
+
+    n_tasks = len(SUITE_TASKS[suite_name]())
+    envs = [SawyerTaskEnv(t, suite_name) for t in range(n_tasks) for _ in range(slots)]
+    for i, e in enumerate(envs):
+        e.reset(seed=i)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, len(envs), 4))
+    quat = np.array([1.0, 0.0, 1.0, 0.0])
+    rows = [(e.env.model, e.env.data, e.env.frame_skip, e.env.mocap_low, e.env.mocap_high,
+             int(e.env.model.body_mocapid[e.env.model.body("mocap").id])) for e in envs]
+    if start is not None:
+        start.wait()
+    step, forward = mujoco.mj_step, mujoco.mj_forward
+    t0 = time.perf_counter()
+    for a in actions:
+        for (m, d, k, lo, hi, j), ai in zip(rows, a):
+            d.mocap_pos[j] = np.clip(d.mocap_pos[j] + ai[:3] / 100, lo, hi)
+            d.mocap_quat[j] = quat
+            d.ctrl[0], d.ctrl[1] = ai[3], -ai[3]
+            step(m, d, k)
+            forward(m, d)
+    return len(envs) * steps / (time.perf_counter() - t0)
+
+
+def _bare_worker(suite_name: str, slots: int, steps: int, barrier: Any, out: Any,
+                 kind: str = "rest") -> None:
     torch.set_num_threads(1)
+    if kind == "moving":
+        out.put(sawyer_physics_rate(suite_name, slots, steps, barrier))
+        return
     bare_rate(suite_name, slots, 2)  # build and warm up before the common start
     barrier.wait()
     out.put(bare_rate(suite_name, slots, steps))
 
 
-def bare_rate_two_cores(suite_name: str, slots: int, steps: int) -> float:
+def bare_rate_two_cores(suite_name: str, slots: int, steps: int, kind: str = "rest") -> float:
+    """:func:`bare_rate` (``kind="rest"``) or :func:`sawyer_physics_rate` (``"moving"``) in two
+    processes at once; the sum of their rates."""
     ctx = mp.get_context("spawn")
     barrier, out = ctx.Barrier(2), ctx.Queue()
-    procs = [ctx.Process(target=_bare_worker, args=(suite_name, slots, steps, barrier, out))
+    procs = [ctx.Process(target=_bare_worker, args=(suite_name, slots, steps, barrier, out, kind))
              for _ in range(2)]
     for p in procs:
         p.start()
@@ -259,6 +298,10 @@ def main() -> None:
                                           for _ in range(args.repeats)]),
                     "bare_2cores": spread([bare_rate_two_cores(base, args.slots, args.bare_steps)
                                            for _ in range(args.repeats)])}
+                if base.startswith("mw-"):
+                    bare[base]["physics_2cores"] = spread([
+                        bare_rate_two_cores(base, args.slots // 2, args.bare_steps, "moving")
+                        for _ in range(args.repeats)])
             row |= bare[base]
         row["env"] = spread([env_rate(name) for _ in range(args.repeats)])
         loops = [loop_rates(name, args.iterations) for _ in range(args.repeats)]
@@ -297,6 +340,9 @@ def held_back(r: dict[str, Any]) -> str:
     if r.get("bare_2cores"):
         parts.append(f"env at {r['env']['median'] / r['bare_2cores']['median']:.0%} of the "
                      "2-core physics")
+    if r.get("physics_2cores"):
+        parts.append(f"and at {r['env']['median'] / r['physics_2cores']['median']:.0%} of the same "
+                     "calls' physics under random actions")
     return "; ".join(parts)
 
 
@@ -332,6 +378,18 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
                   f"{frac_t} | {frac_c} | {r['update_share']['median']:.0%} | {held_back(r)} |")
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread + those "
            "steps at bare two-core mj_step): what this machine could do for the same work."]
+    moving = {n: r for n, r in result["suites"].items() if r.get("physics_2cores")}
+    if moving:
+        md += ["", "Meta-World's physics for the same work: the MuJoCo calls one Meta-World step "
+               "makes (mocap moved by a random action, `mj_step` x 5, the `mj_forward` after it), "
+               "from the suite's start states, on two cores (two processes), against bare "
+               "`mj_step` from rest with zero controls:", "",
+               "| suite | bare mj_step from rest, 2 cores | the step's MuJoCo calls, random "
+               "actions, 2 cores | suite env | env / those calls |", "|---|---:|---:|---:|---:|"]
+        for name, r in moving.items():
+            md.append(f"| {name} | {cell(r['bare_2cores'])} | {cell(r['physics_2cores'])} | "
+                      f"{cell(r['env'])} | "
+                      f"{r['env']['median'] / r['physics_2cores']['median']:.0%} |")
     md += ["", "## The update's floor (S-GAIL, one iteration at the suite's default batch)", "",
            "| suite | update FLOPs | floor at 1 thread (ms) | measured, 1 thread (ms) | "
            "floor at 2 threads (ms) | measured, `run.update_threads=0` (ms) | training, "

@@ -50,6 +50,11 @@ def main() -> None:
     for suite, r in rows.items():
         md.append(f"| {suite} | {r['slot_steps']:,} | {r['terminations']} | "
                   f"{r['reward_ulps']:g} | {r['seconds']} |")
+    differing = {f"{suite}: {env}": ulps for suite, r in rows.items()
+                 for env, ulps in r.get("reward_ulps_by_env", {}).items()}
+    md += ["", "Rewards that differed at all, largest difference by environment: "
+           + (", ".join(f"{k} {v:g} ulps" for k, v in differing.items()) if differing
+              else "none (every reward equal bit for bit).")]
     (args.out / "sawyer_batch_check.md").write_text("\n".join(md) + "\n")
 
 

@@ -1,7 +1,7 @@
 """How the cost of an S-GAIL iteration grows with the number of tasks and with the episodes per
 task: seconds per iteration (collect + update) and peak memory.
 
-    python benchmarks/scaling.py [--iterations 4] [--repeats 3] [--out results/bench]
+    python benchmarks/scaling.py [--iterations 4] [--repeats 3] [--only ROWS] [--out results/bench]
 
 Each point runs in a fresh process (so that its peak resident memory is its own): the suite and
 S-GAIL with defaults (and ``run.envs_per_task`` where the row says), the demonstrations from the
@@ -24,7 +24,10 @@ from typing import Any
 
 from common import machine, spread
 
-TASKS = [("grid2", 2), ("grid4", 4), ("maze2", 2), ("maze4", 4), ("mw-reach2", 2), ("mw-mt10", 10)]
+TASKS = [("grid2", 2), ("grid4", 4), ("maze2", 2), ("maze4", 4), ("mw-reach2", 2), ("mw-mt10", 10),
+         ("mw-reach2+suite.stepping=metaworld", 2), ("mw-mt10+suite.stepping=metaworld", 10)]
+"""Rows: a suite, optionally with ``+key=value`` overrides (Meta-World's own environments as the
+baseline of the batched stepping)."""
 EPISODES = [("grid2", (32, 64, 128, 256)), ("reacher2", (32, 64, 128, 256))]
 
 CHILD = r"""
@@ -34,13 +37,14 @@ if sys.argv[1] == "none":
     import mtirl.runner, torch  # the baseline: what every point imports before its suite
     print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
     raise SystemExit
-from common import sgail_iterations
+from common import sgail_iterations, split_variant
 from mtirl.runner import resolve
 
 suite_name, per_task, iterations = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 overrides = {"run.envs_per_task": str(per_task)} if per_task else {}
 rows = sgail_iterations(suite_name, iterations + 1, overrides)[1:]  # the first is a warm-up
-run = resolve("sgail", suite_name, 0, overrides).run
+name, sets = split_variant(suite_name)
+run = resolve("sgail", name, 0, sets | overrides).run
 print(json.dumps({"seconds_per_iteration": statistics.median(r["collect_s"] + r["update_s"]
                                                              for r in rows),
                   "env_steps_per_iteration": sum(r["env_steps"] for r in rows) / iterations,
@@ -74,19 +78,34 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
+    parser.add_argument("--only", default="", help="comma-separated rows to measure (a suite "
+                        "name with its overrides, as the table writes it); the other rows are "
+                        "kept from the scaling.json already there")
     args = parser.parse_args()
     from mtirl import registry  # (torch-free)
 
-    missing = sorted({s for s, _ in TASKS + EPISODES} - set(registry.entries("suite")))
+    only = set(filter(None, args.only.split(",")))
+    old_path = args.out / "scaling.json"
+    old = json.loads(old_path.read_text()) if only and old_path.exists() else {}
+    kept_tasks = {r["suite"]: r for r in old.get("by_tasks", [])}
+    kept_episodes = {(r["suite"], r["envs_per_task"]): r for r in old.get("by_episodes", [])}
+    wanted = {s.split("+")[0] for s, _ in TASKS + EPISODES if not only or s in only}
+    missing = sorted(wanted - set(registry.entries("suite")))
     if missing:
         raise SystemExit(f"error: suite(s) {', '.join(missing)} not installed"
                          + (" (grid4: pip install ./examples/mtirl-example)"
                             if "grid4" in missing else ""))
+    command = (f"python benchmarks/scaling.py --iterations {args.iterations} --repeats "
+               f"{args.repeats}" + (f" --only {args.only}" if only else ""))
     baseline = point("none", 0, 0)["peak_mb"]
-    by_tasks = [dict(row(s, 0, args.iterations, args.repeats), tasks=n) for s, n in TASKS]
-    by_episodes = [row(s, k, args.iterations, args.repeats) for s, ks in EPISODES for k in ks]
-    result = {"machine": machine(), "command": f"python benchmarks/scaling.py --iterations "
-              f"{args.iterations} --repeats {args.repeats}", "import_only_peak_mb": baseline,
+    by_tasks = [dict(row(s, 0, args.iterations, args.repeats), tasks=n, command=command)
+                if not only or s in only else kept_tasks[s]
+                for s, n in TASKS if not only or s in only or s in kept_tasks]
+    by_episodes = [dict(row(s, k, args.iterations, args.repeats), command=command)
+                   if not only or s in only else kept_episodes[(s, k)]
+                   for s, ks in EPISODES for k in ks
+                   if not only or s in only or (s, k) in kept_episodes]
+    result = {"machine": machine(), "command": command, "import_only_peak_mb": baseline,
               "by_tasks": by_tasks, "by_episodes": by_episodes}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "scaling.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -95,8 +114,12 @@ def main() -> None:
         s = r["seconds_per_iteration"]
         return f"{s['median']:.3f} ({s['min']:.3f}-{s['max']:.3f})"
 
+    commands = sorted({r.get("command", old.get("command", command))
+                       for r in by_tasks + by_episodes})
     md = ["# Scaling: an S-GAIL iteration against tasks and episodes", "",
-          f"Command: `{result['command']}`. {result['machine']['cpus']} CPUs, run defaults "
+          "Commands: " + "; ".join(f"`{c}`" for c in commands) + " (a row marked * comes from "
+          f"`{command}`, the others from the earlier commands). "
+          f"{result['machine']['cpus']} CPUs, run defaults "
           "(1 torch thread). Seconds per iteration of collect + update, median (min-max) over "
           f"{args.repeats} processes; peak memory: the largest resident set of those processes "
           f"(a process that only imports torch and mtirl's runner peaks at "
@@ -105,8 +128,11 @@ def main() -> None:
           "| suite | tasks | episodes per task | episodes | env steps per iteration | "
           "s per iteration | s per 1k env steps | peak memory (MB) |",
           "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    def star(r: dict[str, Any]) -> str:
+        return " *" if only and r.get("command") == command else ""
+
     for r in by_tasks:
-        md.append(f"| {r['suite']} | {r['tasks']} | {r['envs_per_task']} | {r['episodes']} | "
+        md.append(f"| {r['suite']}{star(r)} | {r['tasks']} | {r['envs_per_task']} | {r['episodes']} | "
                   f"{r['env_steps_per_iteration']:,.0f} | {secs(r)} | "
                   f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
                   f"| {r['peak_mb']:.0f} |")
@@ -114,7 +140,7 @@ def main() -> None:
            "| suite | episodes per task | env steps per iteration | s per iteration | "
            "s per 1k env steps | peak memory (MB) |", "|---|---:|---:|---:|---:|---:|"]
     for r in by_episodes:
-        md.append(f"| {r['suite']} | {r['envs_per_task']} | {r['env_steps_per_iteration']:,.0f} | "
+        md.append(f"| {r['suite']}{star(r)} | {r['envs_per_task']} | {r['env_steps_per_iteration']:,.0f} | "
                   f"{secs(r)} | "
                   f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
                   f"| {r['peak_mb']:.0f} |")
