@@ -15,9 +15,11 @@ Everything is measured in this one invocation, one thing at a time. Rates are me
   of their rates. This is the ceiling for anything that steps this model on this machine.
 - env: the suite's own vector env as training builds it (``make_env(envs_per_task)``), random
   actions in [-1, 1], every slot to the horizon or its end.
-- collection: ``mtirl.rollout.collect`` with S-GAIL's initial policy (policy forward passes
-  and the padding bookkeeping included); training: S-GAIL's collect + update loop with the
-  run defaults (no evaluation, no recording), both as environment steps per second.
+- collection: ``mtirl.rollout.collect`` with S-GAIL's policy (policy forward passes and the
+  padding bookkeeping included); training: S-GAIL's collect + update loop with the run defaults
+  (no evaluation, no recording), both as environment steps per second, over `iterations`
+  iterations after a first one left out (under ``generator.init=bc`` its update also clones the
+  policy and warms the discriminator and V).
 - limit: one iteration's environment steps over the update's one-thread floor plus the time bare
   two-core mj_step takes for those steps; training / limit is how much of it training keeps.
 - update floor: the multiply-adds of every forward and backward pass of one S-GAIL update
@@ -188,7 +190,9 @@ def env_rate(suite_name: str) -> float:
 def loop_rates(suite_name: str, iterations: int,
                overrides: dict[str, str] | None = None) -> dict[str, float]:
     """Collection and collect + update throughput of S-GAIL with the run's thread settings."""
-    rows = sgail_iterations(suite_name, iterations, overrides)
+    # the first iteration is a warm-up: under generator.init=bc (the maze and Meta-World
+    # suites' default) its update also clones the policy and warms the discriminator and V
+    rows = sgail_iterations(suite_name, iterations + 1, overrides)[1:]
     steps = sum(r["env_steps"] for r in rows)
     collect_s, update_s = sum(r["collect_s"] for r in rows), sum(r["update_s"] for r in rows)
     return {"collection": steps / collect_s, "training": steps / (collect_s + update_s),

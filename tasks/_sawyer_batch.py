@@ -606,11 +606,27 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
                 {"success": self._success.copy(), "position": self._position.copy()})
 
     def close(self, **kwargs: Any) -> None:
+        """Close every slot and give their memory back: glibc keeps freed MuJoCo buffers in its
+        heap (its mmap threshold grows after the first large free), so a process that builds
+        and closes these envs again and again (an evaluation per run, a matrix of runs) would
+        grow by hundreds of MB each time; ``malloc_trim`` returns them."""
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
         for s in self.slots:
             s.close()
+        self.slots, self._readers, self._mjdata = [], [], []
+        import gc
+        import sys
+
+        gc.collect()
+        if sys.platform.startswith("linux"):
+            try:
+                import ctypes
+
+                ctypes.CDLL("libc.so.6").malloc_trim(0)
+            except (OSError, AttributeError):  # not glibc
+                pass
 
 
 def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
@@ -636,7 +652,9 @@ def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
               terminate_on_success=True, position_scale=10.0)
     n_tasks = len(SUITE_TASKS[suite]())
     task_ids = np.repeat(np.arange(n_tasks), starts)
-    batch = SawyerBatchVectorEnv(lambda t: SawyerTaskEnv(t, **kw), task_ids, threads=threads)
+    pool: dict[Any, Any] = {}
+    batch = SawyerBatchVectorEnv(lambda t: SawyerTaskEnv(t, **kw, model_pool=pool), task_ids,
+                                 threads=threads)
     ref = WorkerVectorEnv([functools.partial(SawyerTaskEnv, int(t), **kw) for t in task_ids],
                           task_ids, workers=0)
     expert = MetaWorldExpert(suite, 10.0)

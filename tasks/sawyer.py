@@ -174,15 +174,28 @@ _COMPILED: dict[str, mujoco.MjModel] = {}
 """Each Meta-World scene's compiled model, by XML path: compiling takes 160 ms, a copy 14 ms."""
 
 
+_SHARING: tuple[dict[Any, mujoco.MjModel], int] | None = None
+"""While a :class:`SawyerTaskEnv` with a `model_pool` is being built: the pool and its task."""
+
+
 def _initialize_simulation(self: Any) -> tuple[mujoco.MjModel, mujoco.MjData]:
     """Gymnasium's ``MujocoEnv._initialize_simulation`` with the compiled model copied from a
-    per-process cache instead of compiled again from the XML (the same model, bit for bit)."""
+    per-process cache instead of compiled again from the XML (the same model, bit for bit); an
+    environment built with a model pool takes its task's model from the pool (one copy per task,
+    its own ``MjData``)."""
+    if _SHARING is not None:
+        pool, task = _SHARING
+        shared = pool.get((self.fullpath, task))
+        if shared is not None:
+            return shared, mujoco.MjData(shared)
     base = _COMPILED.get(self.fullpath)
     if base is None:
         base = _COMPILED[self.fullpath] = mujoco.MjModel.from_xml_path(self.fullpath)
     model = copy.deepcopy(base)
     model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
     model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
+    if _SHARING is not None:
+        _SHARING[0][(self.fullpath, _SHARING[1])] = model
     return model, mujoco.MjData(model)
 
 
@@ -221,7 +234,14 @@ class SawyerTaskEnv(gym.Env):
                  hand_jitter: tuple[float, float, float] = (0.05, 0.025, 0.025),
                  object_jitter: float = 0.03, terminate_on_success: bool = True,
                  position_scale: float = 1.0, render_mode: str | None = None,
-                 camera: str = "corner", size: int = 240) -> None:
+                 camera: str = "corner", size: int = 240,
+                 model_pool: dict[Any, Any] | None = None) -> None:
+        """`model_pool` (a dict, empty at first): environments built with the same pool share
+        one ``MjModel`` per task (each keeps its own ``MjData``). Meta-World's resets write the
+        task's goal and object bodies into the model, the same values for every start of a task
+        (the start jitter moves only the hand and the object's joints), so the episodes are
+        unchanged; a model is 20 MB, and the batched stepping holds every slot in one process."""
+        global _SHARING
         self.spec_task = SUITE_TASKS[suite]()[task]
         colour = TASK_SPECS[suite][task].color
         check_configuration(self.spec_task, object_jitter)
@@ -236,7 +256,12 @@ class SawyerTaskEnv(gym.Env):
                   if render_mode == "rgb_array" else {})
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            self.env = cls(**kwargs)
+            if model_pool is not None and render_mode is None:
+                _SHARING = (model_pool, int(task))
+            try:
+                self.env = cls(**kwargs)
+            finally:
+                _SHARING = None
             # Meta-World's own task format, built here in memory (never read from disk).
             self.env.set_task(Task(env_name=self.spec_task.env_name, data=pickle.dumps(dict(
                 rand_vec=np.asarray(self.spec_task.rand_vec, dtype=np.float64),
@@ -427,7 +452,7 @@ class SawyerSuite(Suite):
         ``metaworld``: Meta-World's environments in a :class:`~mtirl.vector.WorkerVectorEnv`."""
         task_ids = np.repeat(np.arange(self.spec.n_tasks), envs_per_task)
         if self.batched:
-            kwargs = self._kwargs()
+            kwargs = self._kwargs() | {"model_pool": {}}
             env = SawyerBatchVectorEnv(lambda t: SawyerTaskEnv(t, **kwargs), task_ids,
                                        threads=self.config.threads)
             env.reset(seed=seed)

@@ -4,6 +4,8 @@ starts per task and 500 steps)."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import pytest
 from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv, compare_with_metaworld
@@ -56,3 +58,28 @@ def test_batched_stepping_is_refused_where_a_task_has_no_kernel(monkeypatch) -> 
     monkeypatch.delitem(KERNELS, "door-open-v3")
     with pytest.raises(MtirlError, match="no kernel for door-open-v3; use suite.stepping=metaworld"):
         MWMT10(SawyerConfig(stepping="batched"))
+
+
+def _rss() -> int:
+    """This process's resident set (bytes), from /proc (Linux)."""
+    import os
+
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_slots_share_one_model_per_task_and_closing_gives_the_memory_back() -> None:
+    env = MWPush2(SawyerConfig(horizon=5)).make_env(3, seed=0)
+    models = [s.env.model for s in env.slots]
+    assert all(m is models[0] for m in models[:3]) and all(m is models[3] for m in models[3:])
+    assert models[0] is not models[3]  # left and right: one each (their goals differ)
+    assert len({id(s.env.data) for s in env.slots}) == 6
+    env.close()
+    before = None
+    for _ in range(3):  # build and close again: the resident set does not grow
+        env = MWPush2(SawyerConfig(horizon=5)).make_env(16, seed=0)
+        env.close()
+        rss = _rss()
+        before = before or rss
+    assert rss < before + 100 * 2**20
