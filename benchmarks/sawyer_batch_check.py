@@ -1,4 +1,5 @@
-"""The batched Sawyer stepping (tasks/_sawyer_batch.py) against Meta-World's own environments,
+"""The batched Sawyer stepping (tasks/_sawyer_batch.py) against Meta-World's own environments
+(``mtirl_tasks.sawyer.compare_with_metaworld``),
 at full size: 20 starts per task, episodes of up to 500 steps, two episodes per
 slot (the second from each slot's own continuing stream). Every other slot takes random actions
 in [-1.5, 1.5]; the others follow Meta-World's scripted expert with noise, so episodes also end
@@ -19,14 +20,14 @@ import time
 from pathlib import Path
 
 from common import machine
-from mtirl_tasks._sawyer_batch import compare_with_metaworld
+from mtirl_tasks.sawyer import compare_with_metaworld
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--starts", type=int, default=20)
     parser.add_argument("--steps", type=int, default=500)
-    parser.add_argument("--suites", default="mw-reach2,mw-push2")
+    parser.add_argument("--suites", default="mw-reach2,mw-push2,mw-mt10")
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     args = parser.parse_args()
     rows = {}

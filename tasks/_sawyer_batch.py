@@ -21,7 +21,8 @@ quaternion, the previous frame; clipped to Meta-World's observation space), the 
 Resets are Meta-World's own ``reset_model`` with the start jitter of :meth:`SawyerTaskEnv.reset`,
 called once where Meta-World's ``reset`` calls it twice (:func:`reset_once`), so a slot's episode
 is the one :class:`~mtirl_tasks.sawyer.SawyerTaskEnv` gives for the same seed.
-tests/unit/test_sawyer_batch.py compares the two step for step.
+:func:`mtirl_tasks.sawyer.compare_with_metaworld` compares the two step for step
+(tests/unit/test_sawyer_batch.py, benchmarks/sawyer_batch_check.py).
 
 Kernels exist for the ten MT10 environments (reach, push, pick-place, door-open, drawer-open,
 drawer-close, button-press-topdown, peg-insert-side, window-open, window-close), which cover
@@ -427,13 +428,12 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
 
     def __init__(self, make_slot: Callable[[int], Any], task_ids: np.ndarray,
                  threads: int = 0) -> None:
-        from mtirl_tasks.sawyer import OBS_DIM
-
-        super().__init__(task_ids, OBS_DIM, 4)
         import mujoco
 
+        self.slots = [make_slot(int(t)) for t in np.asarray(task_ids)]
+        obs_dim = self.slots[0].observation_space.shape[0]
+        super().__init__(task_ids, obs_dim, 4)
         self._mujoco = mujoco
-        self.slots = [make_slot(int(t)) for t in self.task_ids]
         n = self.num_envs
         names = [s.spec_task.env_name for s in self.slots]
         missing = sorted(set(names) - set(KERNELS))
@@ -490,7 +490,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         self._mjdata = [(e.model, e.data) for e in envs]
         self._mocap = np.zeros((n, 3))
         self._prev = np.zeros((n, 18))
-        self._obs = np.zeros((n, OBS_DIM), np.float32)
+        self._obs = np.zeros((n, obs_dim), np.float32)
         self._success = np.zeros(n, dtype=bool)
         self._position = np.zeros((n, 3))
         self._done = np.ones(n, dtype=bool)
@@ -592,7 +592,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
             reward[rows], success[rows] = kernel.reward(frame)
         self._prev = np.where(active[:, None], curr, self._prev)
         self._t += active
-        obs = (raw[:, :36] * self._scale).astype(np.float32)
+        obs = (raw[:, :self._obs.shape[1]] * self._scale).astype(np.float32)
         self._obs = np.where(active[:, None], obs, self._obs)
         self._position = np.where(active[:, None],
                                   np.where(self._tcp_point[:, None], tcp, raw[:, 4:7]),
@@ -627,77 +627,3 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
                 ctypes.CDLL("libc.so.6").malloc_trim(0)
             except (OSError, AttributeError):  # not glibc
                 pass
-
-
-def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
-                           threads: int = 0, episodes: int = 2) -> dict[str, Any]:
-    """Step `starts` slots per task of `suite` in a :class:`SawyerBatchVectorEnv` and, beside it,
-    in Meta-World's own environments (:class:`~mtirl_tasks.sawyer.SawyerTaskEnv` slots of a
-    :class:`~mtirl.vector.WorkerVectorEnv` in this process): `episodes` episodes of up to `steps`
-    steps (the horizon), the first from ``reset(seed=seed)``, the next from ``reset()`` (each
-    slot goes on with its own stream). Every other slot takes random actions in [-1.5, 1.5]
-    (clipped by both); the others follow Meta-World's scripted expert with noise, so that
-    episodes end in success and the terminations are compared too. Raises AssertionError at the
-    first difference in an observation, a flag, ``success`` or ``position``; returns the largest
-    reward difference in units in the last place (``reward_ulps``, and by environment with the
-    two rewards where it occurred), the slot-steps compared and the terminations."""
-    import functools
-
-    import torch
-    from mtirl_tasks.sawyer import SUITE_TASKS, MetaWorldExpert, SawyerTaskEnv
-
-    from mtirl.vector import WorkerVectorEnv
-
-    kw = dict(suite=suite, horizon=steps, hand_jitter=(0.05, 0.025, 0.025), object_jitter=0.03,
-              terminate_on_success=True, position_scale=10.0)
-    n_tasks = len(SUITE_TASKS[suite]())
-    task_ids = np.repeat(np.arange(n_tasks), starts)
-    pool: dict[Any, Any] = {}
-    batch = SawyerBatchVectorEnv(lambda t: SawyerTaskEnv(t, **kw, model_pool=pool), task_ids,
-                                 threads=threads)
-    ref = WorkerVectorEnv([functools.partial(SawyerTaskEnv, int(t), **kw) for t in task_ids],
-                          task_ids, workers=0)
-    expert = MetaWorldExpert(suite, 10.0)
-    context = torch.nn.functional.one_hot(torch.as_tensor(task_ids), n_tasks).float()
-    rng = np.random.default_rng(seed)
-    led = (np.arange(len(task_ids)) % 2 == 0)[:, None]
-    stats: dict[str, Any] = {"reward_ulps": 0.0, "slot_steps": 0, "terminations": 0}
-    names = [t.env_name for t in SUITE_TASKS[suite]()]
-    by_env: dict[str, tuple[float, float, float]] = {}
-
-    def episode(number: int) -> None:
-        first = seed if number == 0 else None
-        got, want = batch.reset(seed=first), ref.reset(seed=first)
-        assert np.array_equal(got[0], want[0]), f"episode {number}: reset observations differ"
-        assert np.array_equal(got[1]["position"], want[1]["position"])
-        obs, running = want[0], np.ones(len(task_ids), dtype=bool)
-        for t in range(steps):
-            scripted = expert.act(torch.as_tensor(obs), context, deterministic=True).numpy()
-            noise = rng.uniform(-1.5, 1.5, scripted.shape)
-            actions = np.where(led, scripted + 0.3 * noise, noise).astype(np.float32)
-            got, want = batch.step(actions), ref.step(actions)
-            where = f"episode {number}, step {t}"
-            for k, name in ((0, "observation"), (2, "terminated"), (3, "truncated")):
-                assert np.array_equal(got[k], want[k]), f"{where}: {name} differs"
-            for key in ("success", "position"):
-                assert np.array_equal(got[4][key], want[4][key]), f"{where}: {key} differs"
-            ulps = np.abs(got[1] - want[1]) / np.spacing(np.maximum(np.abs(want[1]), 1e-300))
-            stats["reward_ulps"] = max(stats["reward_ulps"], float(ulps.max()))
-            for i in np.flatnonzero(ulps > 0):
-                name = names[task_ids[i]]
-                if ulps[i] > by_env.get(name, (0.0,))[0]:
-                    by_env[name] = (float(ulps[i]), float(got[1][i]), float(want[1][i]))
-            stats["slot_steps"] += int(running.sum())
-            stats["terminations"] += int(want[2].sum())
-            running &= ~(want[2] | want[3])
-            obs = want[0]
-
-    try:
-        for number in range(episodes):
-            episode(number)
-    finally:
-        batch.close()
-        ref.close()
-    stats["reward_ulps_by_env"] = {k: v[0] for k, v in sorted(by_env.items())}
-    stats["reward_examples"] = {k: v[1:] for k, v in sorted(by_env.items())}
-    return stats

@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 import pytest
-from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv, compare_with_metaworld
-from mtirl_tasks.sawyer import MWMT10, MWPush2, MWReach2
+from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv
+from mtirl_tasks.sawyer import MWMT10, MWPush2, MWReach2, compare_with_metaworld
 from mtirl_tasks.settings import SawyerConfig
 
 from mtirl.errors import MtirlError
