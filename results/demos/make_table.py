@@ -2,7 +2,9 @@
 
     python results/demos/make_table.py RUNS OUT
 
-Writes ``OUT/table.md`` (per suite, method and demonstration count: the final greedy success,
+Cells are merged with ``OUT/cells.json``: a (suite, method, count) found under RUNS replaces
+the kept one, and the file is written back with every cell. Writes ``OUT/table.md`` (per suite,
+method and demonstration count: the final greedy success,
 the mean over tasks, for each seed, and their mean; the iteration of the first evaluation with
 every task at the bar) and ``OUT/success-vs-demos.png`` (one panel per suite: the mean over seeds
 against demonstrations per task, a line per method, each seed a dot).
@@ -43,8 +45,27 @@ def collect(runs: Path) -> dict[tuple[str, str, int], list[dict]]:
     return found
 
 
-def main(runs: Path, out: Path) -> None:
+def merged(runs: Path, out: Path) -> tuple[dict[tuple[str, str, int], list[dict]], list[str]]:
+    """The cells under `runs`, and for every (suite, method, count) not there the cell kept in
+    ``OUT/cells.json`` from an earlier invocation; the suites whose cells were all kept."""
     found = collect(runs)
+    path = out / "cells.json"
+    kept: dict[tuple[str, str, int], list[dict]] = {}
+    if path.exists():
+        for row in json.loads(path.read_text()):
+            key = (row["suite"], row["method"], int(row["demos"]))
+            if key not in found:
+                kept[key] = row["seeds"]
+    kept_suites = sorted({k[0] for k in kept} - {k[0] for k in found})
+    found |= kept
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps([{"suite": s, "method": m, "demos": n, "seeds": rs}
+                                for (s, m, n), rs in sorted(found.items())], indent=1) + "\n")
+    return found, kept_suites
+
+
+def main(runs: Path, out: Path) -> None:
+    found, kept_suites = merged(runs, out)
     if not found:
         raise SystemExit(f"no complete <method>-demos<N> runs under {runs}")
     out.mkdir(parents=True, exist_ok=True)
@@ -54,6 +75,9 @@ def main(runs: Path, out: Path) -> None:
              "results/demos/run.sh`). Final greedy success on 40 random starts per task, the mean "
              "over the suite's tasks; per seed (0, 1, 2) and their mean. First bar: the first "
              "evaluation with every task at the suite's bar (38/40), per seed (- = never).", ""]
+    if kept_suites:
+        lines += [f"{', '.join(kept_suites)}: from an earlier invocation on runs no longer under "
+                  f"`{runs}` (their cells are kept in `{out}/cells.json`).", ""]
     for suite in suites:
         counts = sorted({k[2] for k in found if k[0] == suite})
         lines += [f"## {suite}", "",
@@ -86,8 +110,10 @@ def main(runs: Path, out: Path) -> None:
             if not points:
                 continue
             xs = [n for n, _ in points]
+            # a marker and a line style each: methods that coincide (at 0 or at 1) stay visible
             ax.plot(xs, [statistics.mean(r["success"] for r in rs) for _, rs in points],
-                    color=colours(i), marker="o", label=words)
+                    color=colours(i), marker="osD^"[i], markersize=8 - 1.5 * i,
+                    linestyle=("-", "--", "-", ":")[i], linewidth=2.4 - 0.4 * i, label=words)
             for n, rs in points:
                 ax.scatter([n * (1 + 0.06 * (i - 1.5))] * len(rs), [r["success"] for r in rs],
                            color=colours(i), s=9, alpha=0.5)
@@ -99,7 +125,7 @@ def main(runs: Path, out: Path) -> None:
         ax.set_xlabel("demonstrations per task")
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("final greedy success (mean over tasks)")
-    axes[0][-1].legend(fontsize=8, loc="lower right")
+    axes[0][-1].legend(fontsize=8, loc="center right")  # clear of the curves at 0 and 1
     fig.suptitle("line: mean over 3 seeds; dots: each seed", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "success-vs-demos.png", dpi=110)
