@@ -5,6 +5,7 @@ processes that step exactly as this process does, and the demonstration cache ke
 import numpy as np
 import pytest
 import torch
+from helpers import random_episode
 from mtirl_tasks.sawyer import (
     MWMT10,
     MWPush2,
@@ -107,14 +108,8 @@ def test_workers_step_exactly_as_this_process():
         suite = MWPush2(SawyerConfig(horizon=30, workers=workers, stepping="metaworld"))
         env = suite.make_env(4, seed=7)  # 8 slots: two workers of four
         assert env.workers == workers
-        rng = np.random.default_rng(0)
-        obs, info = env.reset(seed=11)
-        out = [obs, info["position"]]
-        for _ in range(30):
-            obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, (8, 4)).astype(np.float32))
-            out += [obs, r, term, trunc, info["position"], info["success"]]
+        runs.append(random_episode(env, 30, reset_seed=11))
         env.close()
-        runs.append(out)
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
 

@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import random_episode
 from mtirl_tasks._sawyer_batch import KERNELS, SawyerBatchVectorEnv
 from mtirl_tasks.sawyer import MWMT10, MWPush2, MWReach2, compare_with_metaworld
 from mtirl_tasks.settings import SawyerConfig
@@ -33,13 +34,8 @@ def test_threads_do_not_change_the_episodes() -> None:
     for threads in (1, 2):
         env = MWPush2(SawyerConfig(horizon=25, threads=threads)).make_env(3, seed=7)
         assert isinstance(env, SawyerBatchVectorEnv) and env.threads == threads
-        rng = np.random.default_rng(0)
-        out = list(env.reset(seed=2)[:1])
-        for _ in range(25):
-            obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, (6, 4)).astype(np.float32))
-            out += [obs, r, term, trunc, info["position"], info["success"]]
+        runs.append(random_episode(env, 25, reset_seed=2))
         env.close()
-        runs.append(out)
     for a, b in zip(*runs):
         np.testing.assert_array_equal(a, b)
 
