@@ -14,7 +14,9 @@ Everything is measured in this one invocation, one thing at a time. Rates are me
 - bare mj_step, 2 cores: the same in two processes at once, each with its own copies; the sum
   of their rates. This is the ceiling for anything that steps this model on this machine.
 - env: the suite's own vector env as training builds it (``make_env(envs_per_task)``), random
-  actions in [-1, 1], every slot to the horizon or its end.
+  actions in [-1, 1], every slot to the horizon or its end; the steps alone, and with the reset
+  before them (collection pays both: Meta-World's reset settles the hand for 50 x 5 physics
+  steps).
 - collection: ``mtirl.rollout.collect`` with S-GAIL's policy (policy forward passes and the
   padding bookkeeping included); training: S-GAIL's collect + update loop with the run defaults
   (no evaluation, no recording), both as environment steps per second, over `iterations`
@@ -163,12 +165,15 @@ def _setup(case: str, iterations: int, overrides: dict[str, str] | None = None):
     return spec, suite
 
 
-def env_rate(suite_name: str) -> float:
+def env_rates(suite_name: str) -> dict[str, float]:
+    """The suite env's steps per second under random actions: ``env`` over the steps alone,
+    ``env_with_reset`` with the reset that starts them timed too (as collection pays it)."""
     spec, suite = _setup(suite_name, 1)
     env = suite.make_env(spec.run.envs_per_task, seed=0)
     rng = np.random.default_rng(0)
     discrete = suite.spec.discrete
     try:
+        reset_start = time.perf_counter()
         env.reset(seed=1)
         running = np.ones(env.num_envs, dtype=bool)
         taken, start = 0, time.perf_counter()
@@ -182,7 +187,8 @@ def env_rate(suite_name: str) -> float:
             running &= ~(np.asarray(term) | np.asarray(trunc))
             if not running.any():
                 break
-        return taken / (time.perf_counter() - start)
+        end = time.perf_counter()
+        return {"env": taken / (end - start), "env_with_reset": taken / (end - reset_start)}
     finally:
         env.close()
 
@@ -307,7 +313,9 @@ def main() -> None:
                         bare_rate_two_cores(base, args.slots // 2, args.bare_steps, "moving")
                         for _ in range(args.repeats)])
             row |= bare[base]
-        row["env"] = spread([env_rate(name) for _ in range(args.repeats)])
+        envs = [env_rates(name) for _ in range(args.repeats)]
+        for key in ("env", "env_with_reset"):
+            row[key] = spread([x[key] for x in envs])
         loops = [loop_rates(name, args.iterations) for _ in range(args.repeats)]
         for key in ("collection", "training", "update_share", "update_ms_per_iteration",
                     "steps_per_iteration"):
@@ -336,11 +344,14 @@ def main() -> None:
 
 def held_back(r: dict[str, Any]) -> str:
     """Where the loop's time goes, from the measured rates: the update's share of collect +
-    update, the part of collection spent outside the env's own stepping (policy forward passes,
-    padding bookkeeping), and the env's rate against the physics' on both cores."""
+    update, the part of collection spent outside the env's own reset and stepping (policy
+    forward passes, padding bookkeeping), the reset's share of the env's time (rows measured
+    with it), and the env's rate against the physics' on both cores."""
+    env = r.get("env_with_reset", r["env"])["median"]
     parts = [f"update {r['update_share']['median']:.0%} of the loop",
-             f"policy and bookkeeping {1 - r['collection']['median'] / r['env']['median']:.0%} "
-             "of collection"]
+             f"policy and bookkeeping {1 - r['collection']['median'] / env:.0%} of collection"]
+    if "env_with_reset" in r:
+        parts.append(f"the env's reset {1 - env / r['env']['median']:.0%} of its time")
     if r.get("bare_2cores"):
         parts.append(f"env at {r['env']['median'] / r['bare_2cores']['median']:.0%} of the "
                      "2-core physics")
