@@ -17,6 +17,7 @@ import json
 import re
 import statistics
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import matplotlib
@@ -34,38 +35,43 @@ def angle(task: str) -> float:
     return float(task[1:])
 
 
+def complete_runs(runs: Path, suite: str) -> Iterator[tuple[dict, Path]]:
+    """The summaries of the complete training runs of `suite` under `runs` (retrains, which name
+    a source, are left to retrains()), with their folders."""
+    for path in sorted(runs.glob("**/summary.json")):
+        s = json.loads(path.read_text())
+        if s.get("status") == "complete" and s.get("suite") == suite and "source" not in s:
+            yield s, path.parent
+
+
+def entry(s: dict) -> dict:
+    """What the tables read from one run's summary."""
+    return {"seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
+            "held": {n: f["success"] for n, f in s["held_out"].items()},
+            "first_bar": (s.get("first_bar") or {}).get("iteration"),
+            "iterations": s["iterations"], "wall": s["wall_time"]}
+
+
 def collect(runs: Path) -> dict[tuple[str, int, float], list[dict]]:
     """The complete reacher-ring runs under `runs`, by (method, K, arc) from their label."""
     found: dict[tuple[str, int, float], list[dict]] = {}
-    for path in sorted(runs.glob("**/summary.json")):
-        s = json.loads(path.read_text())
+    for s, folder in complete_runs(runs, "reacher-ring"):
         m = NAME.match(s.get("label", ""))
-        if s.get("status") != "complete" or m is None or s.get("suite") != "reacher-ring" \
-                or "source" in s:  # a retrain (see retrains())
+        if m is None:
             continue
-        config = json.loads((path.parent / "config.json").read_text())
+        config = json.loads((folder / "config.json").read_text())
         arc = float(config.get("suite_config", {}).get("arc", 360.0))
-        found.setdefault((m["method"], int(m["k"]), arc), []).append({
-            "seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
-            "held": {n: f["success"] for n, f in s["held_out"].items()},
+        found.setdefault((m["method"], int(m["k"]), arc), []).append(entry(s) | {
             "held_final_distance": {n: f.get("final_distance") for n, f in s["held_out"].items()},
-            "first_bar": (s.get("first_bar") or {}).get("iteration"),
-            "iterations": s["iterations"], "wall": s["wall_time"], "arc": arc})
+            "arc": arc})
     return found
 
 
 def maze_runs(runs: Path) -> dict[str, list[dict]]:
     """The complete maze-goals runs under `runs`, by label (the matrix variant)."""
     found: dict[str, list[dict]] = {}
-    for path in sorted(runs.glob("**/summary.json")):
-        s = json.loads(path.read_text())
-        if s.get("status") != "complete" or s.get("suite") != "maze-goals" or "source" in s:
-            continue
-        found.setdefault(s.get("label") or s["algo"], []).append({
-            "seed": s["seed"], "train": {n: f["success"] for n, f in s["final"].items()},
-            "held": {n: f["success"] for n, f in s["held_out"].items()},
-            "first_bar": (s.get("first_bar") or {}).get("iteration"),
-            "iterations": s["iterations"], "wall": s["wall_time"]})
+    for s, _ in complete_runs(runs, "maze-goals"):
+        found.setdefault(s.get("label") or s["algo"], []).append(entry(s))
     return found
 
 
