@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import traceback
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -52,6 +53,30 @@ def _split(n: int, count: int) -> list[tuple[int, int]]:
     """`n` slots split into at most `count` contiguous, non-empty blocks."""
     bounds = np.linspace(0, n, min(count, max(n, 1)) + 1).astype(int)
     return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+
+class SlotThreads:
+    """`n` slots in contiguous blocks, one per thread: :meth:`run` calls ``fn(lo, hi, *args)``
+    for every block at once, this thread taking the first and the pool's threads the others."""
+
+    def __init__(self, n: int, threads: int, name: str) -> None:
+        self.chunks = _split(n, threads)
+        self._pool = (ThreadPoolExecutor(len(self.chunks) - 1, thread_name_prefix=name)
+                      if len(self.chunks) > 1 else None)
+
+    def run(self, fn: Callable[..., None], *args: Any) -> None:
+        if not self.chunks:
+            return
+        futures = ([] if self._pool is None else
+                   [self._pool.submit(fn, lo, hi, *args) for lo, hi in self.chunks[1:]])
+        fn(*self.chunks[0], *args)
+        for f in futures:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
 
 def default_threads() -> int:
@@ -94,9 +119,7 @@ class MjBatch:
         # than the copy)
         self._views = [(d.qpos, d.qvel, d.xpos) for d in self.datas]
         self.threads = default_threads() if threads <= 0 else int(threads)
-        self._chunks = _split(self.n, self.threads)
-        self._pool = (ThreadPoolExecutor(len(self._chunks) - 1, thread_name_prefix="mtirl-mj")
-                      if len(self._chunks) > 1 else None)
+        self._threads = SlotThreads(self.n, self.threads, "mtirl-mj")
 
     def body_xpos(self) -> np.ndarray:
         """[n, len(bodies), 3] world positions of the bodies named at construction."""
@@ -142,15 +165,7 @@ class MjBatch:
         ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
         if qvel is not None:
             qvel = np.ascontiguousarray(qvel, dtype=np.float64)
-        if self._pool is None:
-            for lo, hi in self._chunks:
-                self._step_chunk(lo, hi, ctrl, nstep, active, qvel)
-            return
-        futures = [self._pool.submit(self._step_chunk, lo, hi, ctrl, nstep, active, qvel)
-                   for lo, hi in self._chunks[1:]]
-        self._step_chunk(*self._chunks[0], ctrl, nstep, active, qvel)  # this thread takes one
-        for f in futures:
-            f.result()
+        self._threads.run(self._step_chunk, ctrl, nstep, active, qvel)
 
     def reset(self, slots: np.ndarray, qpos: np.ndarray, qvel: np.ndarray) -> None:
         """What gymnasium's ``MujocoEnv.reset`` does for the given slots: ``mj_resetData``, then
@@ -167,9 +182,7 @@ class MjBatch:
         self._gather(i)
 
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        self._threads.close()
 
 
 class MjProcessBatch(MjBatch):

@@ -32,12 +32,11 @@ mw-reach2, mw-push2 and mw-mt10; :func:`batched` says whether a suite's tasks al
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from mtirl_tasks._mujoco_batch import MujocoVectorEnv, _split, default_threads
+from mtirl_tasks._mujoco_batch import MujocoVectorEnv, SlotThreads, default_threads
 from scipy.spatial.transform import Rotation
 
 _MOCAP_QUAT = np.array([1.0, 0.0, 1.0, 0.0])
@@ -497,9 +496,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         self._t = np.zeros(n, dtype=np.int64)
         self._consts: list[dict[str, np.ndarray]] = []
         self.threads = default_threads() if threads <= 0 else int(threads)
-        self._chunks = _split(n, self.threads)
-        self._pool = (ThreadPoolExecutor(len(self._chunks) - 1, thread_name_prefix="mtirl-mw")
-                      if len(self._chunks) > 1 else None)
+        self._threads = SlotThreads(n, self.threads, "mtirl-mw")
 
     # -- per slot, on the threads ------------------------------------------------------------
     def _gather(self, i: int) -> None:
@@ -529,20 +526,11 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
             self._position[i] = position
             self._gather(i)
 
-    def _run(self, fn: Callable[..., None], *args: Any) -> None:
-        if self._pool is None:
-            fn(*self._chunks[0], *args)
-            return
-        futures = [self._pool.submit(fn, lo, hi, *args) for lo, hi in self._chunks[1:]]
-        fn(*self._chunks[0], *args)
-        for f in futures:
-            f.result()
-
     # -- the vector env -------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
         seeds: list[int | None] = [None] * n if seed is None else [int(seed) + i for i in range(n)]
-        self._run(self._reset_chunk, seeds)
+        self._threads.run(self._reset_chunk, seeds)
         envs = [s.env for s in self.slots]
         self._mocap = np.stack([e.data.mocap_pos[j] for e, j in zip(envs, self._mocap_ids)])
         self._prev = np.stack([e._prev_obs for e in envs]).astype(np.float64)
@@ -562,7 +550,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         mocap = self._mocap + np.clip(a[:, :3], -1, 1) * self._action_scale
         mocap = np.clip(mocap, self._mocap_low, self._mocap_high)
         self._mocap = np.where(active[:, None], mocap, self._mocap)
-        self._run(self._step_chunk, self._mocap, a[:, 3].copy(), active)
+        self._threads.run(self._step_chunk, self._mocap, a[:, 3].copy(), active)
 
         common = self._common
         hand, right_claw, left_claw = common[:, 0], common[:, 1], common[:, 2]
@@ -610,9 +598,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         heap (its mmap threshold grows after the first large free), so a process that builds
         and closes these envs again and again (an evaluation per run, a matrix of runs) would
         grow by hundreds of MB each time; ``malloc_trim`` returns them."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        self._threads.close()
         for s in self.slots:
             s.close()
         self.slots, self._readers, self._mjdata = [], [], []
