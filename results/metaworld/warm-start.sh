@@ -2,7 +2,7 @@
 # The warm start on the Meta-World suites, one training at a time, then the tables: S-GAIL warm
 # (generator.init=bc, the suites' default now; named here so the command means the same under
 # any default) 3 seeds per suite, its cold start for the diagnosis, and behaviour cloning beside
-# it. About 75 minutes on this machine.
+# it. About 25 minutes on this machine.
 # Usage (from the repository root): bash results/metaworld/warm-start.sh [OUT]
 set -euo pipefail
 out=${1:-runs/hard}
