@@ -348,8 +348,11 @@ def held_back(r: dict[str, Any]) -> str:
     forward passes, padding bookkeeping), the reset's share of the env's time (rows measured
     with it), and the env's rate against the physics' on both cores."""
     env = r.get("env_with_reset", r["env"])["median"]
+    share = 1 - r["collection"]["median"] / env
     parts = [f"update {r['update_share']['median']:.0%} of the loop",
-             f"policy and bookkeeping {1 - r['collection']['median'] / env:.0%} of collection"]
+             f"policy and bookkeeping {share:.0%} of collection" if share >= 0 else
+             f"collection {-share:.0%} faster than the env under random actions (the policy's "
+             "episodes step cheaper physics)"]
     if "env_with_reset" in r:
         parts.append(f"the env's reset {1 - env / r['env']['median']:.0%} of its time")
     if r.get("bare_2cores"):
