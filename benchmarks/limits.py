@@ -247,7 +247,12 @@ def update_flops(suite_name: str) -> dict[str, float]:
                     terminal=spec.run.terminal, deterministic=False,
                     generator=torch.Generator().manual_seed(0), seed=0)
     env.close()
-    cfg, g = spec.algo_config, spec.algo_config.generator
+    return flops_of(algo, batch, demos, spec.algo_config)
+
+
+def flops_of(algo: Any, batch: Any, demos: Any, cfg: Any) -> dict[str, float]:
+    """FLOPs of one S-GAIL update of `algo` (its config `cfg`) on `batch` against `demos`."""
+    g = cfg.generator
     d, p, v = _macs(algo.disc), _macs(algo.learner.policy), _macs(algo.learner.value)
     rg, re = int(batch.valid.sum()), int(demos.valid.sum())
     acted, rows_v = int(batch.acted.sum()), batch.obs.shape[0] * batch.obs.shape[1]

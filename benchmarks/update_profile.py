@@ -11,8 +11,8 @@ leave the start, then the same update (the third iteration's batch, from the sam
   discriminator's steps, the pseudo-rewards, the value regression, the TRPO step and its
   conjugate gradient;
 - the FLOPs torch's profiler counts for ``aten::mm`` and ``aten::addmm`` in one update, beside
-  the floor's count (``benchmarks/limits.py``'s ``update_flops``) and the float32 matmul rate of a
-  [4096, 128] x [128, 128] product;
+  the floor's count (``benchmarks/limits.py``'s ``flops_of``, on the same batch) and the float32
+  matmul rate of a [4096, 128] x [128, 128] product;
 - every product shape with its calls, time and GFLOP/s, slowest first;
 - for the weight gradients of thin layers (a layer with few inputs or outputs, whose product
   autograd takes as ``grad^T @ x`` to match the weight's layout), the same product taken as
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import torch
 from common import machine, split_variant, spread
-from limits import matmul_gflops, update_flops
+from limits import flops_of, matmul_gflops
 
 import mtirl.generator.learner as learner_module
 import mtirl.generator.trpo as trpo_module
@@ -99,6 +99,9 @@ def profile_suite(case: str, repeats: int) -> dict[str, Any]:
             times.append(time.perf_counter() - start)
     finally:
         learner_module.trpo_step, trpo_module.conjugate_gradient = saved
+        for owner, name in ((algo, "discriminator_step"), (algo, "generator_rewards"),
+                            (algo.learner, "_update_value")):
+            delattr(owner, name)  # the instance's wrapper; the class's method shows again
     phases = {k: 1000 * v / repeats for k, v in acc.items()}
 
     fresh()
@@ -116,7 +119,7 @@ def profile_suite(case: str, repeats: int) -> dict[str, Any]:
     return {"update_ms": spread([1000 * t for t in times]), "phases_ms": phases,
             "profiled_gflop": sum(r["gflop"] for r in shapes),
             "profiled_matmul_ms": sum(r["ms"] for r in shapes),
-            "floor_gflop": sum(update_flops(case).values()) / 1e9,
+            "floor_gflop": sum(flops_of(algo, batch, demos, spec.algo_config).values()) / 1e9,
             "env_steps": batch.env_steps, "shapes": shapes,
             "thin_weight_grads": thin_layouts(shapes)}
 
