@@ -58,7 +58,7 @@ def tolerance(x: np.ndarray, lower: float, upper: float, margin: Any,
     (``long_tail``: 1 / ((d s)^2 + 1), s = sqrt(1 / value_at_margin - 1); ``gaussian``:
     exp(-(d s)^2 / 2), s = sqrt(-2 log value_at_margin)); 0 outside where the margin is 0."""
     x = np.asarray(x, dtype=np.float64)
-    margin = np.broadcast_to(np.asarray(margin, dtype=np.float64), x.shape)
+    margin = np.asarray(margin, dtype=np.float64)  # broadcast against x by each operation
     in_bounds = (lower <= x) & (x <= upper)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         d = np.where(x < lower, lower - x, x - upper) / margin
@@ -440,6 +440,9 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
             raise ValueError(f"no batched stepping for {', '.join(missing)}")
         self._groups = [(KERNELS[name], np.flatnonzero([x == name for x in names]))
                         for name in sorted(set(names))]
+        # each group's rows as a slice where they are contiguous (a view, not a copy, per read)
+        self._group_rows = [slice(int(r[0]), int(r[-1]) + 1) if np.array_equal(
+            r, np.arange(r[0], r[-1] + 1)) else r for _, r in self._groups]
         envs = [s.env for s in self.slots]
         self._scale = self.slots[0]._scale
         self._tcp_point = np.array([s.spec_task.point == "tcp" for s in self.slots])
@@ -463,10 +466,13 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
             kernel = KERNELS[slot.spec_task.env_name]
             m, d = env.model, env.data
             xpos, site_xpos, geom_xpos = d.xpos, d.site_xpos, d.geom_xpos
-            readers = [(xpos, m.body(b).id, self._common[i, k]) for k, b in enumerate(
-                ("hand", "rightclaw", "leftclaw", "leftpad", "rightpad"))]
-            readers += [(site_xpos, m.site("rightEndEffector").id, self._common[i, 5]),
-                        (site_xpos, m.site("leftEndEffector").id, self._common[i, 6])]
+            # rows of one array read together where they can be (a row each costs more)
+            bodies = np.array([m.body(b).id for b in
+                               ("hand", "rightclaw", "leftclaw", "leftpad", "rightpad")])
+            readers = [(xpos, bodies, self._common[i, 0:5]),
+                       (site_xpos, np.array([m.site("rightEndEffector").id,
+                                             m.site("leftEndEffector").id]),
+                        self._common[i, 5:7])]
             kind, name, _ = kernel.position
             source = {"body": (xpos, m.body), "geom": (geom_xpos, m.geom),
                       "site": (site_xpos, m.site)}[kind]
@@ -479,14 +485,26 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
                     readers.append((d.site_xmat, m.site(name).id, self._orient[i]))
                 else:
                     readers.append((d.xquat, m.body(name).id, self._orient[i, :4]))
-            readers += [(site_xpos, m.site(x).id, self._sites[i, k])
-                        for k, x in enumerate(kernel.sites)]
+            if kernel.sites:
+                readers.append((site_xpos, np.array([m.site(x).id for x in kernel.sites]),
+                                self._sites[i, :len(kernel.sites)]))
             for k, x in enumerate(kernel.joints):
                 adr = int(m.jnt_qposadr[m.joint(x).id])
                 readers.append((d.qpos, slice(adr, adr + 1), self._joints[i, k:k + 1]))
             self._readers.append(readers)
             self._mocap_ids.append(int(m.body_mocapid[m.body("mocap").id]))
         self._mjdata = [(e.model, e.data) for e in envs]
+        # each slot's inputs as numpy views, fetched once (a fresh view per access costs more
+        # than the write): (mocap_pos row, mocap_quat row, ctrl)
+        self._inputs = [(e.data.mocap_pos[j], e.data.mocap_quat[j], e.data.ctrl)
+                        for e, j in zip(envs, self._mocap_ids)]
+        # the object's position offset and orientation, by slot rather than by kernel
+        offsets = np.array([KERNELS[name].position[2] for name in names])
+        self._offset_rows = np.flatnonzero(np.any(offsets != 0, axis=1))
+        self._offsets = offsets[self._offset_rows]
+        kinds = [(KERNELS[name].orientation or ("none",))[0] for name in names]
+        self._quat_rows = np.flatnonzero([k == "body_quat" for k in kinds])
+        self._mat_rows = np.flatnonzero([k in ("geom_mat", "site_mat") for k in kinds])
         self._mocap = np.zeros((n, 3))
         self._prev = np.zeros((n, 18))
         self._obs = np.zeros((n, obs_dim), np.float32)
@@ -503,21 +521,23 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         for source, index, row in self._readers[i]:
             row[...] = source[index]
 
-    def _step_chunk(self, lo: int, hi: int, mocap: np.ndarray, grip: np.ndarray,
-                    active: np.ndarray) -> None:
+    def _step_chunk(self, lo: int, hi: int, mocap: np.ndarray, grip: list[float],
+                    active: list[bool]) -> None:
         mj_step, mj_forward = self._mujoco.mj_step, self._mujoco.mj_forward
+        mjdata, inputs, frame_skip, gather = self._mjdata, self._inputs, self._frame_skip, \
+            self._gather
         for i in range(lo, hi):
             if not active[i]:
                 continue
-            m, d = self._mjdata[i]
-            j = self._mocap_ids[i]
-            d.mocap_pos[j] = mocap[i]
-            d.mocap_quat[j] = _MOCAP_QUAT
-            d.ctrl[0] = grip[i]
-            d.ctrl[1] = -grip[i]
-            mj_step(m, d, self._frame_skip[i])
+            m, d = mjdata[i]
+            mocap_pos, mocap_quat, ctrl = inputs[i]
+            mocap_pos[:] = mocap[i]
+            mocap_quat[:] = _MOCAP_QUAT
+            ctrl[0] = grip[i]
+            ctrl[1] = -grip[i]
+            mj_step(m, d, frame_skip[i])
             mj_forward(m, d)
-            self._gather(i)
+            gather(i)
 
     def _reset_chunk(self, lo: int, hi: int, seeds: list[int | None]) -> None:
         for i in range(lo, hi):
@@ -550,7 +570,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         mocap = self._mocap + np.clip(a[:, :3], -1, 1) * self._action_scale
         mocap = np.clip(mocap, self._mocap_low, self._mocap_high)
         self._mocap = np.where(active[:, None], mocap, self._mocap)
-        self._threads.run(self._step_chunk, self._mocap, a[:, 3].copy(), active)
+        self._threads.run(self._step_chunk, self._mocap, a[:, 3].tolist(), active.tolist())
 
         common = self._common
         hand, right_claw, left_claw = common[:, 0], common[:, 1], common[:, 2]
@@ -558,22 +578,19 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         curr = np.zeros((n, 18))
         curr[:, 0:3] = hand
         curr[:, 3] = np.clip(_norm(right_claw - left_claw) / 0.1, 0.0, 1.0)
-        for kernel, rows in self._groups:
-            offset = kernel.position[2]
-            curr[rows, 4:7] = self._objpos[rows] + np.array(offset) if any(offset) \
-                else self._objpos[rows]
-            if kernel.orientation is None:
-                continue
-            if kernel.orientation[0] == "body_quat":
-                curr[rows, 7:11] = self._orient[rows, :4]
-            else:
-                curr[rows, 7:11] = Rotation.from_matrix(
-                    self._orient[rows].reshape(-1, 3, 3)).as_quat()
+        curr[:, 4:7] = self._objpos
+        if self._offset_rows.size:
+            curr[self._offset_rows, 4:7] = self._objpos[self._offset_rows] + self._offsets
+        if self._quat_rows.size:
+            curr[self._quat_rows, 7:11] = self._orient[self._quat_rows, :4]
+        if self._mat_rows.size:  # scipy's quaternion of each frame, all slots in one call
+            curr[self._mat_rows, 7:11] = Rotation.from_matrix(
+                self._orient[self._mat_rows].reshape(-1, 3, 3)).as_quat()
         raw = np.concatenate([curr, self._prev, np.zeros((n, 3))], -1)
         raw = np.clip(raw, self._obs_low, self._obs_high)
         reward = np.zeros(n)
         success = np.zeros(n, dtype=bool)
-        for (kernel, rows), consts in zip(self._groups, self._consts):
+        for (kernel, _), rows, consts in zip(self._groups, self._group_rows, self._consts):
             frame = Frame(raw=raw[rows], action=a[rows], hand=hand[rows], tcp=tcp[rows],
                           left_pad=common[rows, 3], right_pad=common[rows, 4],
                           sites=self._sites[rows], joints=self._joints[rows], c=consts)
