@@ -375,6 +375,13 @@ KERNELS: dict[str, Kernel] = {
 """Meta-World environment name -> how to observe and reward it over slots."""
 
 
+def _rows(index: np.ndarray) -> slice | np.ndarray:
+    """`index` (ascending slot numbers) as a slice where it is one contiguous run."""
+    if index.size and index[-1] - index[0] + 1 == index.size:
+        return slice(int(index[0]), int(index[-1]) + 1)
+    return index
+
+
 def batched(tasks: Any) -> bool:
     """Whether every task (:class:`~mtirl_tasks.sawyer.SawyerTask`) has a kernel here."""
     return all(t.env_name in KERNELS for t in tasks)
@@ -438,11 +445,9 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         missing = sorted(set(names) - set(KERNELS))
         if missing:
             raise ValueError(f"no batched stepping for {', '.join(missing)}")
-        self._groups = [(KERNELS[name], np.flatnonzero([x == name for x in names]))
+        # each kernel's slots: a slice where they are contiguous (a view, not a copy, per read)
+        self._groups = [(KERNELS[name], _rows(np.flatnonzero([x == name for x in names])))
                         for name in sorted(set(names))]
-        # each group's rows as a slice where they are contiguous (a view, not a copy, per read)
-        self._group_rows = [slice(int(r[0]), int(r[-1]) + 1) if np.array_equal(
-            r, np.arange(r[0], r[-1] + 1)) else r for _, r in self._groups]
         envs = [s.env for s in self.slots]
         self._scale = self.slots[0]._scale
         self._tcp_point = np.array([s.spec_task.point == "tcp" for s in self.slots])
@@ -461,7 +466,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         self._sites = np.zeros((n, max(len(k.sites) for k, _ in self._groups) or 1, 3))
         self._joints = np.zeros((n, max(len(k.joints) for k, _ in self._groups) or 1))
         self._readers: list[list[tuple[np.ndarray, Any, np.ndarray]]] = []
-        self._mocap_ids = []
+        mocap_ids = []
         for i, (slot, env) in enumerate(zip(self.slots, envs)):
             kernel = KERNELS[slot.spec_task.env_name]
             m, d = env.model, env.data
@@ -492,12 +497,12 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
                 adr = int(m.jnt_qposadr[m.joint(x).id])
                 readers.append((d.qpos, slice(adr, adr + 1), self._joints[i, k:k + 1]))
             self._readers.append(readers)
-            self._mocap_ids.append(int(m.body_mocapid[m.body("mocap").id]))
+            mocap_ids.append(int(m.body_mocapid[m.body("mocap").id]))
         self._mjdata = [(e.model, e.data) for e in envs]
         # each slot's inputs as numpy views, fetched once (a fresh view per access costs more
         # than the write): (mocap_pos row, mocap_quat row, ctrl)
         self._inputs = [(e.data.mocap_pos[j], e.data.mocap_quat[j], e.data.ctrl)
-                        for e, j in zip(envs, self._mocap_ids)]
+                        for e, j in zip(envs, mocap_ids)]
         # the object's position offset and orientation, by slot rather than by kernel
         offsets = np.array([KERNELS[name].position[2] for name in names])
         self._offset_rows = np.flatnonzero(np.any(offsets != 0, axis=1))
@@ -524,8 +529,8 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
     def _step_chunk(self, lo: int, hi: int, mocap: np.ndarray, grip: list[float],
                     active: list[bool]) -> None:
         mj_step, mj_forward = self._mujoco.mj_step, self._mujoco.mj_forward
-        mjdata, inputs, frame_skip, gather = self._mjdata, self._inputs, self._frame_skip, \
-            self._gather
+        mjdata, inputs, frame_skip = self._mjdata, self._inputs, self._frame_skip
+        gather = self._gather
         for i in range(lo, hi):
             if not active[i]:
                 continue
@@ -552,10 +557,10 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         seeds: list[int | None] = [None] * n if seed is None else [int(seed) + i for i in range(n)]
         self._threads.run(self._reset_chunk, seeds)
         envs = [s.env for s in self.slots]
-        self._mocap = np.stack([e.data.mocap_pos[j] for e, j in zip(envs, self._mocap_ids)])
+        self._mocap = np.stack([mocap_pos for mocap_pos, _, _ in self._inputs])
         self._prev = np.stack([e._prev_obs for e in envs]).astype(np.float64)
         self._consts = [{name: np.stack([np.asarray(getattr(envs[i], name), dtype=np.float64)
-                                         for i in rows]) for name in kernel.consts}
+                                         for i in np.arange(n)[rows]]) for name in kernel.consts}
                         for kernel, rows in self._groups]
         self._success[:] = False
         self._done[:] = False
@@ -590,7 +595,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         raw = np.clip(raw, self._obs_low, self._obs_high)
         reward = np.zeros(n)
         success = np.zeros(n, dtype=bool)
-        for (kernel, _), rows, consts in zip(self._groups, self._group_rows, self._consts):
+        for (kernel, rows), consts in zip(self._groups, self._consts):
             frame = Frame(raw=raw[rows], action=a[rows], hand=hand[rows], tcp=tcp[rows],
                           left_pad=common[rows, 3], right_pad=common[rows, 4],
                           sites=self._sites[rows], joints=self._joints[rows], c=consts)
@@ -618,7 +623,7 @@ class SawyerBatchVectorEnv(MujocoVectorEnv):
         self._threads.close()
         for s in self.slots:
             s.close()
-        self.slots, self._readers, self._mjdata = [], [], []
+        self.slots, self._readers, self._mjdata, self._inputs = [], [], [], []
         import gc
         import sys
 
