@@ -7,7 +7,7 @@ import platform
 import statistics
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,30 +37,54 @@ def split_variant(text: str) -> tuple[str, dict[str, str]]:
     return name, dict(x.split("=", 1) for x in sets)
 
 
-def sgail_iterations(case: str, iterations: int,
-                     overrides: Mapping[str, str] | None = None) -> list[dict[str, float]]:
-    """S-GAIL's collect + update loop on the suite `case` (a suite name with optional
-    ``+key=value`` overrides), the run's settings (``run.threads`` while collecting,
-    ``run.update_threads`` in the update, as the runner does) but no evaluators and no sinks;
-    per iteration its ``collect_s``, ``update_s``, ``env_steps`` and ``episodes``. Demonstrations come from
-    the cache (generated first if absent, outside the timing)."""
+def sgail_setup(case: str, iterations: int, overrides: Mapping[str, str] | None = None):
+    """S-GAIL on the suite `case` (a suite name with optional ``+key=value`` overrides) as a run
+    builds it, without evaluators or sinks: ``(spec, suite, demos, algo)``. Demonstrations come
+    from the cache (generated first if absent)."""
     name, sets = split_variant(case)
     spec = resolve("sgail", name, 0, sets | dict(overrides or {}), iterations=iterations)
     suite = registry.load_suite(name)(spec.suite_config)
     demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
+    return spec, suite, demos, algo
+
+
+def sgail_batches(spec: Any, suite: Any, algo: Any, iterations: int) -> Iterator[Any]:
+    """Each iteration's batch of `algo`'s policy, as training collects it, on an env of `suite`
+    made now (seed 0; the iteration is the collection seed); the caller updates between
+    batches, or not. Closing the iterator (or exhausting it) closes the env."""
+    env = suite.make_env(spec.run.envs_per_task, 0)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    gen = torch.Generator().manual_seed(0)
+
+    def batches() -> Iterator[Any]:
+        try:
+            for it in range(iterations):
+                yield collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
+                              terminal=spec.run.terminal, deterministic=False, generator=gen,
+                              seed=it)
+        finally:
+            env.close()
+
+    return batches()
+
+
+def sgail_iterations(case: str, iterations: int,
+                     overrides: Mapping[str, str] | None = None) -> list[dict[str, float]]:
+    """S-GAIL's collect + update loop on the suite `case` (:func:`sgail_setup`), the run's
+    settings (``run.threads`` while collecting, ``run.update_threads`` in the update, as the
+    runner does); per iteration its ``collect_s``, ``update_s``, ``env_steps`` and
+    ``episodes``. The demonstrations are loaded outside the timing."""
+    spec, suite, demos, algo = sgail_setup(case, iterations, overrides)
     run = spec.run
     update_threads = run.update_threads or available_cores()
     torch.set_num_threads(run.threads)
-    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
-    env = suite.make_env(run.envs_per_task, 0)
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    gen = torch.Generator().manual_seed(0)
     rows = []
+    batches = sgail_batches(spec, suite, algo, iterations)
     try:
-        for it in range(iterations):
+        for _ in range(iterations):
             t0 = time.perf_counter()
-            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                            terminal=run.terminal, deterministic=False, generator=gen, seed=it)
+            batch = next(batches)
             t1 = time.perf_counter()
             torch.set_num_threads(update_threads)
             algo.update(demos, batch)
@@ -68,7 +92,7 @@ def sgail_iterations(case: str, iterations: int,
             rows.append({"collect_s": t1 - t0, "update_s": time.perf_counter() - t1,
                          "env_steps": batch.env_steps, "episodes": batch.n_episodes})
     finally:
-        env.close()
+        batches.close()
     return rows
 
 

@@ -31,17 +31,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from common import machine, split_variant, spread
+from common import machine, sgail_batches, sgail_setup, spread
 from limits import flops_of, matmul_gflops
 
 import mtirl.generator.learner as learner_module
 import mtirl.generator.trpo as trpo_module
-from mtirl import registry
-from mtirl.demos import get_demos
-from mtirl.rollout import collect
-from mtirl.runner import algorithm_context, resolve
 
 
 def _timed(owner: Any, name: str, acc: dict[str, float], label: str) -> None:
@@ -59,24 +54,11 @@ def _timed(owner: Any, name: str, acc: dict[str, float], label: str) -> None:
 
 
 def profile_suite(case: str, repeats: int) -> dict[str, Any]:
-    name, sets = split_variant(case)
-    spec = resolve("sgail", name, 0, sets, iterations=3)
-    suite = registry.load_suite(name)(spec.suite_config)
-    demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
+    spec, suite, demos, algo = sgail_setup(case, 3)
     torch.set_num_threads(1)
-    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
-    env = suite.make_env(spec.run.envs_per_task, 0)
-    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
-    gen = torch.Generator().manual_seed(0)
-    try:
-        for it in range(3):
-            batch = collect(env, algo.policy(), algo.context(task), horizon=suite.spec.horizon,
-                            terminal=spec.run.terminal, deterministic=False, generator=gen,
-                            seed=it)
-            if it < 2:
-                algo.update(demos, batch)
-    finally:
-        env.close()
+    for it, batch in enumerate(sgail_batches(spec, suite, algo, 3)):
+        if it < 2:  # leave the start; the third iteration's batch is the one profiled
+            algo.update(demos, batch)
     state, start_iteration = copy.deepcopy(algo.state_dict()), algo.iteration
 
     def fresh() -> None:
