@@ -343,9 +343,11 @@ class LocalPool:
     def _pool(self, cells: list[Cell], out: Path, emit: Callback, stop: StopFlag,
               results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         """The cells in worker processes. On SIGINT or SIGTERM the matrix starts no new cell,
-        passes the signal to the workers (each running cell checkpoints at the end of its
-        iteration and returns ``interrupted``; an idle worker just notes it), waits for them,
-        shuts the pool down and raises :class:`MatrixInterrupted`: no process is left behind."""
+        sends the workers SIGTERM (each running cell checkpoints at the end of its iteration
+        and returns ``interrupted``; an idle worker just notes it), waits for them, shuts the
+        pool down and raises :class:`MatrixInterrupted`: no process is left behind. SIGTERM,
+        not the signal that came: a Ctrl-C also reaches the workers through the process group,
+        and a forwarded SIGINT would be their second one, which interrupts at once."""
         ctx = mp.get_context("spawn")  # no inherited torch threads or RNG state
         # runs side by side share the cores: each gets its part for its threads
         share = str(max(1, default_jobs() // self.jobs))
@@ -362,7 +364,7 @@ class LocalPool:
                         pending.pop(fut)
                     for proc in list(getattr(pool, "_processes", {}).values()):
                         with contextlib.suppress(OSError):
-                            os.kill(proc.pid, stop.signum)
+                            os.kill(proc.pid, signal.SIGTERM)
                 while queue and len(pending) < self.jobs:
                     cell = queue.pop(0)
                     pending[pool.submit(run_cell, cell, out)] = cell

@@ -9,8 +9,11 @@ from typing import Any
 
 
 class StopFlag:
-    """SIGINT/SIGTERM set a flag the loop checks after each iteration; a second SIGINT raises
-    KeyboardInterrupt at once. Handlers are installed only in the main thread."""
+    """SIGINT/SIGTERM set a flag the loop checks after each iteration (``signum``: the first
+    signal that came); a second SIGINT raises KeyboardInterrupt at once. A SIGTERM after the
+    first signal changes nothing (a matrix asks its workers to stop with one, which may come
+    beside the Ctrl-C that reached them through the process group). Handlers are installed
+    only in the main thread."""
 
     def __init__(self) -> None:
         self.signum: int | None = None
@@ -23,9 +26,10 @@ class StopFlag:
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.signum is not None and signum == signal.SIGINT:
+        if self.signum is None:
+            self.signum = signum
+        elif signum == signal.SIGINT:
             raise KeyboardInterrupt
-        self.signum = signum
 
     def __exit__(self, *exc: Any) -> None:
         for sig, old in self._old.items():
