@@ -86,14 +86,61 @@ def default_threads() -> int:
     return min(2, available_cores())
 
 
+ARENA_BYTES = 1 << 20
+"""The arena (contacts, constraints, scratch) of each slot's ``MjData``: 1 MiB. MuJoCo gives
+Reacher-v5's and PointMaze's models 13 MiB, of which a slot uses at most 1.3 KB (reacher2) and
+30 KB (the mazes, 3 wall contacts). At 13 MiB a few thousand slots reserve tens of GB of address
+space; the memory is never touched, but a fork must be able to commit it under Linux's default
+overcommit heuristic, and failed with ENOMEM (reacher-ring with K = 16 and its evaluations)."""
+
+
+def with_arena(model: Any, nbytes: int) -> Any:
+    """A copy of `model` whose ``MjData`` get an arena of `nbytes` (``narena``); every other
+    field is `model`'s, so the physics are the same bit for bit. (`model` itself when it already
+    has that arena.)
+
+    MuJoCo compiles ``narena`` from ``<size memory=...>`` and its bindings do not let it be set,
+    so the copy goes through MJB, MuJoCo's binary model format: its header is five ints (an id,
+    sizeof(mjtNum), then the numbers of int sizes, of mjtSize sizes and of pointers), followed by
+    the int sizes and then the mjtSize sizes, ``narena`` first. The loaded copy is checked
+    against `model`; a layout other than that raises rather than give a different model."""
+    import tempfile
+
+    import mujoco
+
+    if model.narena == nbytes:
+        return model
+    buf = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    header = buf[:20].view(np.int32)
+    at = 20 + 4 * int(header[2])
+    if int(header[3]) < 1 or int(buf[at:at + 8].view(np.int64)[0]) != model.narena:
+        raise RuntimeError(f"MuJoCo {mujoco.__version__}'s model file is not laid out as "
+                           "expected: cannot set the MjData arena")
+    buf[at:at + 8] = np.array([nbytes], np.int64).view(np.uint8)
+    with tempfile.TemporaryDirectory(prefix="mtirl-mjb-") as folder:
+        path = os.path.join(folder, "model.mjb")
+        buf.tofile(path)
+        copy = mujoco.MjModel.from_binary_path(path)
+    same = [getattr(copy, k) == getattr(model, k) for k in ("nq", "nv", "nu", "nbody", "ngeom",
+                                                            "nbuffer")]
+    if copy.narena != nbytes or not all(same):
+        raise RuntimeError("the model copy with a smaller MjData arena differs from the model")
+    return copy
+
+
 def make_batch(model: Any, n: int, bodies: tuple[int, ...], threads: int = 0,
-               stepping: str = "threads") -> MjBatch:
+               stepping: str = "threads", arena: int = ARENA_BYTES) -> MjBatch:
     """An :class:`MjBatch` (``stepping="threads"``) or an :class:`MjProcessBatch`
-    (``"processes"``; Linux only, elsewhere threads)."""
-    if stepping == "processes" and sys.platform == "linux":
-        return MjProcessBatch(model, n, bodies, threads)
+    (``"processes"``; Linux only, elsewhere threads) of `model` with each ``MjData``'s arena
+    `arena` bytes (:data:`ARENA_BYTES`; 0 keeps the model's own). The batch's ``model`` is then
+    a copy; only the arena differs (:func:`with_arena`)."""
     if stepping not in ("threads", "processes"):
         raise ValueError(f"stepping must be threads or processes, got {stepping!r}")
+    if arena > 0:
+        model = with_arena(model, arena)
+    if stepping == "processes" and sys.platform == "linux":
+        return MjProcessBatch(model, n, bodies, threads)
     return MjBatch(model, n, bodies, threads)
 
 
@@ -175,6 +222,9 @@ class MjBatch:
 
     def _reset_slot(self, i: int, qpos: np.ndarray, qvel: np.ndarray) -> None:
         mj, d = self._mujoco, self.datas[i]
+        if 2 * d.maxuse_arena > d.narena:  # the episode before: near a too small arena
+            raise RuntimeError(f"a MuJoCo slot used {d.maxuse_arena} of its {d.narena}-byte "
+                               "arena in one episode; build the batch with a larger arena")
         mj.mj_resetData(self.model, d)
         d.qpos[:] = qpos
         d.qvel[:] = qvel

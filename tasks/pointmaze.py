@@ -319,6 +319,7 @@ class MazeVectorEnv(MujocoVectorEnv):
         self._start_xy = maze.cell_rowcol_to_xy(np.array(LAYOUTS[suite].start))
         self._init_qpos, self._init_qvel = point.init_qpos.copy(), point.init_qvel.copy()
         self.batch = make_batch(self.model, n, (), threads, stepping)
+        self.model = self.batch.model  # the same model, each MjData's arena smaller
         template.close()
         layout = LAYOUTS[suite]
         self._goals = layout.centre(np.array(layout.goals))[self.task_ids]

@@ -252,6 +252,7 @@ class Reacher2VectorEnv(MujocoVectorEnv):
         tip, target = template._tip_body, template._target_body
         template.close()
         self.batch = make_batch(self.model, n, (tip, target), threads, stepping)
+        self.model = self.batch.model  # the same model, each MjData's arena smaller
         self._targets = (TARGETS if targets is None else np.asarray(targets))[self.task_ids]
         self._t = 0
 
