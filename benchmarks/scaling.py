@@ -8,7 +8,11 @@ S-GAIL with defaults (and ``run.envs_per_task`` where the row says), the demonst
 cache, `iterations` iterations of collect + update after one warm-up iteration; the point's
 seconds per iteration are the median over its iterations, and the row's the median over
 `repeats` processes. Peak memory is the process's maximum resident set (``ru_maxrss``), torch and
-the simulators' libraries included; the row "import only" gives that baseline. Writes
+the simulators' libraries included; the row "import only" gives that baseline. A suite that
+steps in worker processes (reacher2's and the mazes' stepping processes, Meta-World's own
+environments) uses more than that: the last column adds their private pages to the process's
+resident set (pages the workers share with it or with the libraries' files counted once), the
+largest such sum sampled every 0.2 s (Linux). Writes
 ``scaling.{json,md}``. ``grid4`` is the example plugin package's suite: ``pip install
 ./examples/mtirl-example`` first.
 """
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -54,12 +59,56 @@ print(json.dumps({"seconds_per_iteration": statistics.median(r["collect_s"] + r[
 """
 
 
+def _rollup_kb(pid: int, keys: tuple[str, ...]) -> int:
+    """The sum of `keys` (kB) in ``/proc/<pid>/smaps_rollup`` (0 if the process is gone)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            return sum(int(line.split()[1]) for line in f if line.split(":")[0] in keys)
+    except OSError:
+        return 0
+
+
+def _tree_kb(pid: int) -> int:
+    """Memory (kB) of process `pid` with its worker processes: its resident set plus each
+    descendant's private pages (a forked worker's pages it still shares with `pid`, or with the
+    libraries' files, are counted once, in `pid`'s resident set)."""
+    children, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as f:
+                    found = [int(x) for x in f.read().split()]
+                children += found
+                todo += found
+        except OSError:  # (it ended meanwhile)
+            pass
+    return _rollup_kb(pid, ("Rss",)) + sum(_rollup_kb(c, ("Private_Clean", "Private_Dirty"))
+                                           for c in children)
+
+
 def point(suite: str, per_task: int, iterations: int) -> dict[str, Any]:
-    out = subprocess.run([sys.executable, "-c", CHILD, suite, str(per_task), str(iterations),
-                          str(Path(__file__).resolve().parent)], capture_output=True, text=True)
-    if out.returncode != 0:
-        raise RuntimeError(f"{suite} ({per_task} per task) failed:\n{out.stderr[-2000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    """One point in a fresh process: its own peak resident set, and (Linux) the peak of
+    :func:`_tree_kb`, its memory with its worker processes, sampled every 0.2 s from here."""
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, suite, str(per_task), str(iterations),
+                             str(Path(__file__).resolve().parent)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    sampled = os.path.exists(f"/proc/{proc.pid}/smaps_rollup")
+    peak_kb = 0
+    out, err = "", ""
+    while True:
+        if sampled:
+            peak_kb = max(peak_kb, _tree_kb(proc.pid))
+        try:
+            out, err = proc.communicate(timeout=0.2)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    if proc.returncode != 0:
+        raise RuntimeError(f"{suite} ({per_task} per task) failed:\n{err[-2000:]}")
+    result = json.loads(out.strip().splitlines()[-1])
+    result["with_workers_mb"] = peak_kb / 1024 if sampled else None
+    return result
 
 
 def row(suite: str, per_task: int, iterations: int, repeats: int) -> dict[str, Any]:
@@ -68,7 +117,9 @@ def row(suite: str, per_task: int, iterations: int, repeats: int) -> dict[str, A
          "episodes": pts[0].get("episodes"),
          "env_steps_per_iteration": pts[0].get("env_steps_per_iteration"),
          "seconds_per_iteration": spread([p["seconds_per_iteration"] for p in pts]),
-         "peak_mb": max(p["peak_mb"] for p in pts)}
+         "peak_mb": max(p["peak_mb"] for p in pts),
+         "with_workers_mb": (None if pts[0]["with_workers_mb"] is None
+                             else max(p["with_workers_mb"] for p in pts))}
     print(r, flush=True)
     return r
 
@@ -123,11 +174,16 @@ def main() -> None:
           "(1 torch thread). Seconds per iteration of collect + update, median (min-max) over "
           f"{args.repeats} processes; peak memory: the largest resident set of those processes "
           f"(a process that only imports torch and mtirl's runner peaks at "
-          f"{baseline:.0f} MB).", "",
+          f"{baseline:.0f} MB); with workers: such a process's resident set plus its worker "
+          "processes' private pages, the largest sum sampled every 0.2 s (pages they share "
+          "counted once).", "",
           "## Against the number of tasks (each suite's default episodes per task)", "",
           "| suite | tasks | episodes per task | episodes | env steps per iteration | "
-          "s per iteration | s per 1k env steps | peak memory (MB) |",
-          "|---|---:|---:|---:|---:|---:|---:|---:|"]
+          "s per iteration | s per 1k env steps | peak memory (MB) | with workers (MB) |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    def tree(r: dict[str, Any]) -> str:
+        return "-" if r.get("with_workers_mb") is None else f"{r['with_workers_mb']:.0f}"
+
     def star(r: dict[str, Any]) -> str:
         return " *" if only and r.get("command") == command else ""
 
@@ -135,15 +191,16 @@ def main() -> None:
         md.append(f"| {r['suite']}{star(r)} | {r['tasks']} | {r['envs_per_task']} | {r['episodes']} | "
                   f"{r['env_steps_per_iteration']:,.0f} | {secs(r)} | "
                   f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
-                  f"| {r['peak_mb']:.0f} |")
+                  f"| {r['peak_mb']:.0f} | {tree(r)} |")
     md += ["", "## Against the episodes per task", "",
            "| suite | episodes per task | env steps per iteration | s per iteration | "
-           "s per 1k env steps | peak memory (MB) |", "|---|---:|---:|---:|---:|---:|"]
+           "s per 1k env steps | peak memory (MB) | with workers (MB) |",
+           "|---|---:|---:|---:|---:|---:|---:|"]
     for r in by_episodes:
         md.append(f"| {r['suite']}{star(r)} | {r['envs_per_task']} | {r['env_steps_per_iteration']:,.0f} | "
                   f"{secs(r)} | "
                   f"{1000 * r['seconds_per_iteration']['median'] / r['env_steps_per_iteration']:.3f} "
-                  f"| {r['peak_mb']:.0f} |")
+                  f"| {r['peak_mb']:.0f} | {tree(r)} |")
     (args.out / "scaling.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
