@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import sys
 import traceback
+import warnings
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -140,7 +141,12 @@ def make_batch(model: Any, n: int, bodies: tuple[int, ...], threads: int = 0,
     if arena > 0:
         model = with_arena(model, arena)
     if stepping == "processes" and sys.platform == "linux":
-        return MjProcessBatch(model, n, bodies, threads)
+        try:
+            return MjProcessBatch(model, n, bodies, threads)
+        except OSError as exc:  # the fork refused (ENOMEM, EAGAIN): threads give the same episodes
+            warnings.warn(f"could not start MuJoCo stepping processes ({exc}); stepping the {n} "
+                          "slots on threads of this process instead (the same episodes)",
+                          RuntimeWarning, stacklevel=2)
     return MjBatch(model, n, bodies, threads)
 
 
@@ -266,14 +272,23 @@ class MjProcessBatch(MjBatch):
         self._flags = shared((3,), np.int64)  # nstep, mask used, qvel used
         self._workers: list[tuple[Any, int, int]] = []
         ctx = mp.get_context("fork")
-        for lo, hi in self._chunks[1:]:
-            cmd_r, cmd_w = os.pipe()
-            done_r, done_w = os.pipe()
-            proc = ctx.Process(target=self._serve, args=(lo, hi, cmd_r, done_w), daemon=True)
-            proc.start()
-            os.close(cmd_r)
-            os.close(done_w)
-            self._workers.append((proc, cmd_w, done_r))
+        try:
+            for lo, hi in self._chunks[1:]:
+                cmd_r, cmd_w = os.pipe()
+                done_r, done_w = os.pipe()
+                proc = ctx.Process(target=self._serve, args=(lo, hi, cmd_r, done_w), daemon=True)
+                try:
+                    proc.start()
+                finally:
+                    os.close(cmd_r)
+                    os.close(done_w)
+                    if proc.pid is None:  # not started: its pipe's other ends go too
+                        os.close(cmd_w)
+                        os.close(done_r)
+                self._workers.append((proc, cmd_w, done_r))
+        except BaseException:
+            self.close()  # the workers started so far
+            raise
 
     # -- in a worker ---------------------------------------------------------------------------
     def _serve(self, lo: int, hi: int, cmd_r: int, done_w: int) -> None:

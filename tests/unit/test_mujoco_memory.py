@@ -1,16 +1,26 @@
-"""The batched MuJoCo envs' smaller MjData arena: the model copy differs from the model in its
-arena size alone, the physics are the same bit for bit, the address space a slot reserves shrinks
-accordingly, and a slot that nears its arena stops the run with a clear error."""
+"""The batched MuJoCo envs' memory: the smaller MjData arena (the model copy differs from the
+model in its arena size alone, the physics are the same bit for bit, the address space a slot
+reserves shrinks accordingly, and a slot that nears its arena stops the run with a clear error),
+and stepping on threads when the stepping processes cannot be forked."""
 
 from __future__ import annotations
 
+import errno
+import multiprocessing.context
 import os
+import sys
 
 import mujoco
 import numpy as np
 import pytest
 from gymnasium.envs.mujoco.reacher_v5 import ReacherEnv
-from mtirl_tasks._mujoco_batch import ARENA_BYTES, MjBatch, make_batch, with_arena
+from mtirl_tasks._mujoco_batch import (
+    ARENA_BYTES,
+    MjBatch,
+    MjProcessBatch,
+    make_batch,
+    with_arena,
+)
 from mtirl_tasks.pointmaze import MazeTaskEnv
 from mtirl_tasks.reacher2 import THETA1_RANGE, Reacher2VectorEnv
 
@@ -90,4 +100,25 @@ def test_a_slot_near_its_arena_stops_with_a_clear_error() -> None:
         batch.step(np.full((2, m.nu), 0.5), 2)
     with pytest.raises(RuntimeError, match="arena"):
         batch.reset(np.arange(2), np.zeros((2, m.nq)), np.zeros((2, m.nv)))
+    batch.close()
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="stepping processes are forked on Linux only")
+def test_a_refused_fork_steps_on_threads_with_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
+    env = ReacherEnv()
+    m = env.model
+    env.close()
+
+    def refuse(self: object) -> None:
+        raise OSError(errno.ENOMEM, "Cannot allocate memory")
+
+    monkeypatch.setattr(multiprocessing.context.ForkProcess, "start", refuse)
+    fds = len(os.listdir("/proc/self/fd"))
+    with pytest.warns(RuntimeWarning, match="Cannot allocate memory.*threads"):
+        batch = make_batch(m, 4, (), threads=2, stepping="processes")
+    assert type(batch) is MjBatch and not isinstance(batch, MjProcessBatch)
+    assert len(os.listdir("/proc/self/fd")) == fds  # no pipe left open
+    batch.reset(np.arange(4), np.zeros((4, m.nq)), np.zeros((4, m.nv)))
+    batch.step(np.full((4, m.nu), 0.5), 2)
+    assert np.isfinite(batch.qpos).all() and (batch.qpos != 0).any()
     batch.close()
