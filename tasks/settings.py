@@ -54,7 +54,8 @@ class Reacher2Config:
                          "run may use, at most 2); the episodes do not depend on it", ge=0)
     stepping: Literal["threads", "processes"] = param(
         "processes", "how the slots are split: threads of this process, or this process and forked "
-        "worker processes (Linux; no wait for Python's lock); the episodes do not depend on it",
+        "worker processes (Linux; no wait for Python's lock; threads, with a warning, if the fork is "
+        "refused); the episodes do not depend on it",
         choices=("threads", "processes"))
 
 
@@ -96,7 +97,8 @@ class MazeConfig:
                          ge=0)
     stepping: Literal["threads", "processes"] = param(
         "processes", "how the batched env's slots are split: threads of this process, or this "
-        "process and forked worker processes (Linux); the episodes do not depend on it",
+        "process and forked worker processes (Linux; threads, with a warning, if the fork is "
+        "refused); the episodes do not depend on it",
         choices=("threads", "processes"))
     value_map_resolution: int = param(4, "V(s, c) lattice points per cell side", ge=1)
     render_size: int = param(240, "side of rendered evaluation frames (pixels)", ge=16)
