@@ -150,6 +150,16 @@ def make_batch(model: Any, n: int, bodies: tuple[int, ...], threads: int = 0,
     return MjBatch(model, n, bodies, threads)
 
 
+def _trim_heap() -> None:
+    """Hand freed heap memory back to the system (glibc's ``malloc_trim``; elsewhere nothing)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 class MjBatch:
     """`n` ``MjData`` of `model`; :meth:`step` advances them all and gathers their state.
 
@@ -163,14 +173,14 @@ class MjBatch:
 
         self._mujoco = mujoco
         self.model, self.n = model, int(n)
-        self.datas = [mujoco.MjData(model) for _ in range(self.n)]
+        self.datas: list[Any] = [mujoco.MjData(model) for _ in range(self.n)]
         self.bodies = list(bodies)
         self.qpos = np.zeros((self.n, model.nq))
         self.qvel = np.zeros((self.n, model.nv))
         self._xpos_all = np.zeros((self.n, model.nbody, 3))
         # each MjData's arrays as numpy views, fetched once (a fresh view per access costs more
         # than the copy)
-        self._views = [(d.qpos, d.qvel, d.xpos) for d in self.datas]
+        self._views: list[Any] = [(d.qpos, d.qvel, d.xpos) for d in self.datas]
         self.threads = default_threads() if threads <= 0 else int(threads)
         self._threads = SlotThreads(self.n, self.threads, "mtirl-mj")
 
@@ -289,9 +299,21 @@ class MjProcessBatch(MjBatch):
         except BaseException:
             self.close()  # the workers started so far
             raise
+        self._keep_only(*self._chunks[0])
+
+    def _keep_only(self, lo: int, hi: int) -> None:
+        """Let go of the ``MjData`` of every slot outside [lo, hi). After the fork each process
+        steps its own block alone, and its copies of the others' would stay in its memory once
+        their owner had written to them (copy on write): one ``MjData`` per slot in all, about
+        0.45 MB each on reacher2's model."""
+        for i in [*range(lo), *range(hi, self.n)]:
+            self.datas[i] = None
+            self._views[i] = None
+        _trim_heap()
 
     # -- in a worker ---------------------------------------------------------------------------
     def _serve(self, lo: int, hi: int, cmd_r: int, done_w: int) -> None:
+        self._keep_only(lo, hi)
         while True:
             command = os.read(cmd_r, 1)
             if command in (b"", b"q"):

@@ -122,3 +122,20 @@ def test_a_refused_fork_steps_on_threads_with_a_warning(monkeypatch: pytest.Monk
     batch.step(np.full((4, m.nu), 0.5), 2)
     assert np.isfinite(batch.qpos).all() and (batch.qpos != 0).any()
     batch.close()
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="stepping processes are forked on Linux only")
+def test_each_process_keeps_the_mjdata_of_its_own_block_only() -> None:
+    env = ReacherEnv()
+    m = env.model
+    env.close()
+    batch = make_batch(m, 6, (), threads=2, stepping="processes")
+    assert isinstance(batch, MjProcessBatch)
+    (lo, hi), = batch._chunks[:1]
+    kept = [d is not None for d in batch.datas]
+    assert kept == [lo <= i < hi for i in range(6)] and 0 < sum(kept) < 6
+    batch.reset(np.arange(6), np.zeros((6, m.nq)), np.zeros((6, m.nv)))
+    for _ in range(5):
+        batch.step(np.full((6, m.nu), 0.5), 2)
+    assert np.array_equal(batch.qpos[0], batch.qpos[5])  # the same start and controls
+    batch.close()
