@@ -18,8 +18,9 @@ import torch
 from mtirl.rewards import load_run
 from mtirl.rollout import collect
 
-SECTORS = np.arange(-180, 91, 30)
-"""Edges (degrees) of the start sectors: reacher2 starts the shoulder in [-172, 74.5] degrees."""
+SECTORS = np.arange(-180, 181, 30)
+"""Edges (degrees) of the start sectors (reacher2 starts the shoulder in [-172, 74.5] degrees, so
+its runs have no starts in the last three; ``-`` marks a sector without starts)."""
 
 
 def sectors(run_dir: str, starts: int, seed: int) -> list[str]:
