@@ -31,14 +31,19 @@ def _mjb(model: mujoco.MjModel) -> np.ndarray:
     return buf
 
 
+def _reacher_model() -> mujoco.MjModel:
+    env = ReacherEnv()
+    m = env.model
+    env.close()
+    return m
+
+
 @pytest.fixture(params=["reacher", "maze4"])
 def model(request: pytest.FixtureRequest) -> mujoco.MjModel:
     if request.param == "reacher":
-        env = ReacherEnv()
-        m = env.model
-    else:
-        env = MazeTaskEnv(0, "maze4")
-        m = env.env.point_env.model
+        return _reacher_model()
+    env = MazeTaskEnv(0, "maze4")
+    m = env.env.point_env.model
     env.close()
     return m
 
@@ -90,9 +95,7 @@ def test_a_slot_reserves_about_its_arena_not_mujocos_default() -> None:
 
 
 def test_a_slot_near_its_arena_stops_with_a_clear_error() -> None:
-    env = ReacherEnv()
-    m = env.model
-    env.close()
+    m = _reacher_model()
     batch = make_batch(m, 2, (), threads=1, arena=1536)  # an episode uses 1 KB of it
     assert isinstance(batch, MjBatch) and batch.model.narena == 1536
     batch.reset(np.arange(2), np.zeros((2, m.nq)), np.zeros((2, m.nv)))
@@ -105,9 +108,7 @@ def test_a_slot_near_its_arena_stops_with_a_clear_error() -> None:
 
 @pytest.mark.skipif(sys.platform != "linux", reason="stepping processes are forked on Linux only")
 def test_a_refused_fork_steps_on_threads_with_a_warning(monkeypatch: pytest.MonkeyPatch) -> None:
-    env = ReacherEnv()
-    m = env.model
-    env.close()
+    m = _reacher_model()
 
     def refuse(self: object) -> None:
         raise OSError(errno.ENOMEM, "Cannot allocate memory")
@@ -126,9 +127,7 @@ def test_a_refused_fork_steps_on_threads_with_a_warning(monkeypatch: pytest.Monk
 
 @pytest.mark.skipif(sys.platform != "linux", reason="stepping processes are forked on Linux only")
 def test_each_process_keeps_the_mjdata_of_its_own_block_only() -> None:
-    env = ReacherEnv()
-    m = env.model
-    env.close()
+    m = _reacher_model()
     batch = make_batch(m, 6, (), threads=2, stepping="processes")
     assert isinstance(batch, MjProcessBatch)
     (lo, hi), = batch._chunks[:1]
