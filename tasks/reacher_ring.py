@@ -1,7 +1,9 @@
 """reacher-ring: reacher2's arm with its target anywhere on a circle, a family of tasks.
 
-The arm, its observation, reward, start distribution, horizon and success test are reacher2's
-(:mod:`mtirl_tasks.reacher2`); only the target moves. Task ``theta`` puts it at
+The arm, its observation, reward, horizon and success test are reacher2's
+(:mod:`mtirl_tasks.reacher2`); only the target moves, and the shoulder starts anywhere on the
+circle, theta1 ~ U(-pi, pi) (reacher2's [-3.0, 1.3] rad never starts in 74.5-188 degrees, which
+left the targets there farther from every start than the others). Task ``theta`` puts it at
 ``radius (cos theta, sin theta)`` (radius 0.15 m by default; the fingertip reaches 0.01-0.21 m),
 and the task is described to the algorithms by its descriptor c = (cos theta, sin theta) instead
 of a one-hot, so that a task never demonstrated has a meaningful c.

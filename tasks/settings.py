@@ -7,6 +7,7 @@ shows a suite's settings without loading its physics.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -63,6 +64,10 @@ class Reacher2Config:
 class ReacherRingConfig(Reacher2Config):
     """Settings of the reacher-ring suite (reacher2's arm, targets on a circle)."""
 
+    # the shoulder starts anywhere on the circle (reacher2 keeps the paper's [-3.0, 1.3] rad), so
+    # that no target angle is farther from every start than another
+    theta1_low: float = param(-math.pi, "lower end of the initial shoulder angle (rad)")
+    theta1_high: float = param(math.pi, "upper end of the initial shoulder angle (rad)")
     train_tasks: int = param(8, "training target angles (each a task with demonstrations), evenly "
                              "spaced over the arc", ge=1, le=360)
     arc: float = param(360.0, "degrees of the circle the training angles span, centred on 0 "

@@ -1,14 +1,17 @@
-"""Held-out target angles on reacher-ring, from the run folders results/unseen-situations/run.sh
-fills.
+"""Held-out target angles on reacher-ring and held-out goal cells on maze-goals, from the run
+folders results/unseen-situations/run.sh (and retrain.sh) fill.
 
     python results/unseen-situations/make_tables.py RUNS OUT
 
 Writes ``OUT/table.md``: per method, number of training angles K (the label ``<method>-k<K>``)
 and seed, the final greedy success on the training tasks and on the held-out tasks (mean over
 tasks, and the held-out task count at or above 36/40), with the median over seeds of each held-out
-angle, and the retrains on held-out angles (retrain.sh) against their controls; and
+angle, and the retrains on held-out angles (retrain.sh) against their controls;
 ``OUT/polar-<method>-k<K>.png``: the median over seeds of each held-out angle's greedy
-success against the angle (a polar plot, radius = success), the training angles marked.
+success against the angle (a polar plot, radius = success), the training angles marked; and
+``OUT/maze-goals.md`` with one goal-cell map per method (``OUT/maze-goals-<method>.png``). Each
+family's files are written only when RUNS holds complete runs of it, so the two can be re-run
+apart.
 """
 
 from __future__ import annotations
@@ -232,57 +235,73 @@ def reacher_section(found: dict[tuple[str, int, float], list[dict]], out: Path) 
     return lines
 
 
+def maze_section(mazes: dict[str, list[dict]], out: Path) -> list[str]:
+    """maze-goals' table (one row per run) and each method's held-out cells (medians over seeds),
+    with one goal-cell map per method."""
+    lines = ["## maze-goals: held-out goal cells", "",
+             "Final greedy success on 40 random starts per task: the mean over the 12 "
+             "training cells and over the 13 held-out ones, and how many held-out cells "
+             "reached 36/40.", "",
+             "| method | seed | training tasks | held-out tasks | held-out >= 36/40 | "
+             "first bar (training) | iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+    for method, entries in sorted(mazes.items()):
+        for e in sorted(entries, key=lambda e: e["seed"]):
+            held = list(e["held"].values())
+            lines.append(f"| {method} | {e['seed']} | {statistics.mean(e['train'].values()):.2f} "
+                         f"| {statistics.mean(held):.2f} | "
+                         f"{held_at_bar(e)}/{len(held)} | "
+                         f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
+                         f"{e['iterations']} | {e['wall']:.0f} |")
+    lines.append("")
+    for method, entries in sorted(mazes.items()):
+        lines += [f"**{method}** ({len(entries)} seed{'s' * (len(entries) > 1)}), held-out "
+                  "cells: " + ", ".join(
+                      f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
+                      for n in entries[0]["held"]), ""]
+        maze_map(method, entries, out)
+    return lines
+
+
+def retrain_section(done: list[dict]) -> list[str]:
+    """One row per retrain (retrain.sh), the learned reward beside its two controls."""
+    lines = ["## Retraining on a held-out angle", "",
+             "A fresh generator, no demonstrations, trained by `mtirl retrain` (retrain.sh) "
+             "on the angles named, paid the source run's frozen reward (`learned`), 0 on "
+             "every step (`constant`, what the generator reaches by itself) or the suite's "
+             "own reward (`true`, the ceiling). Final greedy success out of 40.", "",
+             "| source run | angles | reward | seed | final success | first bar | "
+             "iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
+    order = {"learned": 0, "constant": 1, "true": 2}
+    for e in sorted(done, key=lambda e: (e["source"], e["source_seed"], sorted(e["final"]),
+                                         order.get(e["reward"], 3), e["seed"])):
+        lines.append(f"| {e['source']} seed {e['source_seed']} | {', '.join(e['final'])} | "
+                     f"{e['reward']} | {e['seed']} | "
+                     + ", ".join(f"{n} {round(40 * v)}" for n, v in e["final"].items())
+                     + f" | {e['first_bar'] if e['first_bar'] is not None else '-'} | "
+                     f"{e['iterations']} | {e['wall']:.0f} |")
+    return lines + [""]
+
+
 def main(runs: Path, out: Path) -> None:
-    found, mazes = collect(runs), maze_runs(runs)
+    """Write ``table.md`` (reacher-ring and its retrains) and ``maze-goals.md`` from the runs under
+    `runs`; a file whose family has no complete run there is left as it is."""
+    found, mazes, done = collect(runs), maze_runs(runs), retrains(runs)
     if not found and not mazes:
         raise SystemExit(f"no complete reacher-ring <method>-k<K> or maze-goals runs under {runs}")
     out.mkdir(parents=True, exist_ok=True)
-    lines = ["# Held-out tasks: reacher-ring's target angles, maze-goals' goal cells", "",
-             f"From `python results/unseen-situations/make_tables.py {runs} {out}`.", ""]
+    source = f"From `python results/unseen-situations/make_tables.py {runs} {out}`."
     if found:
-        lines += reacher_section(found, out)
+        lines = ["# Held-out tasks: reacher-ring's target angles", "", source, ""]
+        lines += reacher_section(found, out) + (retrain_section(done) if done else [])
+        (out / "table.md").write_text("\n".join(lines) + "\n")
+        print(f"wrote {out / 'table.md'}, {len(found)} polar plots, {len(done)} retrains")
     if mazes:
-        lines += ["## maze-goals: held-out goal cells", "",
-                  "Final greedy success on 40 random starts per task: the mean over the 12 "
-                  "training cells and over the 13 held-out ones, and how many held-out cells "
-                  "reached 36/40.", "",
-                  "| method | seed | training tasks | held-out tasks | held-out >= 36/40 | "
-                  "first bar (training) | iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
-        for method, entries in sorted(mazes.items()):
-            for e in sorted(entries, key=lambda e: e["seed"]):
-                held = list(e["held"].values())
-                lines.append(f"| {method} | {e['seed']} | {statistics.mean(e['train'].values()):.2f} "
-                             f"| {statistics.mean(held):.2f} | "
-                             f"{held_at_bar(e)}/{len(held)} | "
-                             f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
-                             f"{e['iterations']} | {e['wall']:.0f} |")
-        lines.append("")
-        for method, entries in sorted(mazes.items()):
-            lines += [f"**{method}** ({len(entries)} seed{'s' * (len(entries) > 1)}), held-out "
-                      "cells: " + ", ".join(
-                          f"{n} {round(40 * statistics.median(e['held'][n] for e in entries))}"
-                          for n in entries[0]["held"]), ""]
-            maze_map(method, entries, out)
-    done = retrains(runs)
-    if done:
-        lines += ["## Retraining on a held-out angle", "",
-                  "A fresh generator, no demonstrations, trained by `mtirl retrain` (retrain.sh) "
-                  "on the angles named, paid the source run's frozen reward (`learned`), 0 on "
-                  "every step (`constant`, what the generator reaches by itself) or the suite's "
-                  "own reward (`true`, the ceiling). Final greedy success out of 40.", "",
-                  "| source run | angles | reward | seed | final success | first bar | "
-                  "iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
-        order = {"learned": 0, "constant": 1, "true": 2}
-        for e in sorted(done, key=lambda e: (e["source"], e["source_seed"], sorted(e["final"]),
-                                             order.get(e["reward"], 3), e["seed"])):
-            lines.append(f"| {e['source']} seed {e['source_seed']} | {', '.join(e['final'])} | "
-                         f"{e['reward']} | {e['seed']} | "
-                         + ", ".join(f"{n} {round(40 * v)}" for n, v in e["final"].items())
-                         + f" | {e['first_bar'] if e['first_bar'] is not None else '-'} | "
-                         f"{e['iterations']} | {e['wall']:.0f} |")
-        lines.append("")
-    (out / "table.md").write_text("\n".join(lines) + "\n")
-    print(f"wrote {out / 'table.md'}, {len(found)} polar plots and {len(mazes)} maze maps")
+        lines = ["# Held-out tasks: maze-goals' goal cells", "", source, ""]
+        (out / "maze-goals.md").write_text("\n".join(lines + maze_section(mazes, out)) + "\n")
+        print(f"wrote {out / 'maze-goals.md'} and {len(mazes)} maze maps")
+    for name, what in (("table.md", found), ("maze-goals.md", mazes)):
+        if not what:
+            print(f"{out / name}: no complete runs of its family under {runs}, left as it is")
 
 
 if __name__ == "__main__":

@@ -66,6 +66,21 @@ def test_every_held_out_angle_lies_between_two_training_angles(k):
     np.testing.assert_allclose(np.hypot(*suite.targets.T), 0.15)
 
 
+def test_the_arm_starts_anywhere_on_the_circle():
+    """reacher-ring's shoulder starts uniform on [-pi, pi): also in the 74.5-188 degrees that
+    reacher2's [-3.0, 1.3] rad never starts in; reacher2 keeps its range."""
+    env = ReacherRing(ReacherRingConfig(train_tasks=2, stepping="threads")).make_env(200, 0)
+    try:
+        obs, _ = env.reset(seed=0)
+    finally:
+        env.close()
+    start = np.degrees(np.arctan2(obs[:, 2], obs[:, 0]))  # (cos q1, cos q2, sin q1, ...)
+    assert start.min() < -170 and start.max() > 170
+    never_in_reacher2 = (start % 360 > 74.5) & (start % 360 < 188.0)
+    assert 0.2 < never_in_reacher2.mean() < 0.4  # a 113.5-degree arc of 360
+    assert Reacher2().config.theta1_low == -3.0 and Reacher2().config.theta1_high == 1.3
+
+
 def test_an_arc_puts_some_held_out_angles_outside_it():
     train = train_angles(4, 90.0)
     np.testing.assert_allclose(train, [-45.0, -15.0, 15.0, 45.0])
