@@ -35,6 +35,11 @@ class GeneratorConfig:
     cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
     backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
     fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
+    fvp: Literal["autograd", "analytic"] = param(
+        "autograd", "how TRPO's Fisher-vector products are computed: autograd (the KL's Hessian by "
+        "double backward) or analytic (J^T M J v through the policy's layers: the same matrix to "
+        "rounding, fewer matrix products; the runs' last bits differ)",
+        choices=("autograd", "analytic"))
     init: Literal["none", "bc"] = param(
         "none", "the generator's start: none (the papers' cold start; bc_init_steps > 0 still "
         "clones the policy inside the first update, after the first collection) or bc, a warm "

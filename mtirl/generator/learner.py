@@ -79,7 +79,7 @@ class PolicyGradientLearner:
             metrics |= trpo_step(self.policy, obs, ctx, actions, a, max_kl=cfg.max_kl,
                                  damping=cfg.cg_damping, cg_iters=cfg.cg_iters,
                                  backtrack_steps=cfg.backtrack_steps,
-                                 fvp_samples=cfg.fvp_samples, generator=self.rng)
+                                 fvp_samples=cfg.fvp_samples, generator=self.rng, fvp=cfg.fvp)
         else:
             assert self.policy_opt is not None
             metrics |= ppo_update(self.policy, self.policy_opt, obs, ctx, actions, a,

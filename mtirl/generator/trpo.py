@@ -4,7 +4,8 @@ maximise_theta  L(theta) = E[ pi_theta(a|s,c) / pi_old(a|s,c) * A ]
 subject to      E[ KL(pi_old || pi_theta) ] <= max_kl
 
 The step direction x solves F x = g by conjugate gradient, with F the Fisher matrix (the KL's
-Hessian, applied as a Hessian-vector product, plus `damping` I). The full step scales x to the
+Hessian, applied as a Hessian-vector product by autograd or written out as J^T M J v, plus
+`damping` I). The full step scales x to the
 trust-region boundary, sqrt(2 max_kl / x^T F x) x; a backtracking line search halves it until the
 surrogate improves and the KL stays within max_kl, or leaves the parameters unchanged.
 """
@@ -17,6 +18,7 @@ import torch
 from torch.distributions import kl_divergence
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
+from mtirl.generator.fisher import AnalyticFisher
 from mtirl.generator.policies import ConditionedPolicy
 
 
@@ -43,11 +45,15 @@ def conjugate_gradient(fvp: Callable[[torch.Tensor], torch.Tensor], b: torch.Ten
 def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tensor,
               actions: torch.Tensor, advantages: torch.Tensor, *, max_kl: float, damping: float,
               cg_iters: int, backtrack_steps: int, backtrack_ratio: float = 0.5,
-              fvp_samples: int = 0, generator: torch.Generator | None = None) -> dict[str, float]:
+              fvp_samples: int = 0, generator: torch.Generator | None = None,
+              fvp: str = "autograd") -> dict[str, float]:
     """One TRPO update on flat batches (obs [B, d], context [B, k], actions, advantages [B]).
 
     With `fvp_samples` > 0, Fisher-vector products use that many randomly chosen samples (the
     usual subsampled-Fisher economy); the gradient, surrogate and KL check use the whole batch.
+    `fvp` is how F v is computed: ``autograd``, the KL's Hessian by double backward, or
+    ``analytic``, J^T M J v through the policy's layers (:mod:`mtirl.generator.fisher`; the same
+    matrix to rounding).
     """
     params = [p for p in policy.parameters() if p.requires_grad]
     with torch.no_grad():
@@ -69,19 +75,30 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
     if 0 < fvp_samples < obs.shape[0]:
         idx = torch.randperm(obs.shape[0], generator=generator)[:fvp_samples]
         sub_obs, sub_context = obs[idx], context[idx]
-        with torch.no_grad():
-            sub_old = policy.distribution(sub_obs, sub_context)
-        kl = kl_divergence(sub_old, policy.distribution(sub_obs, sub_context)).mean()
     else:
-        kl = mean_kl()
-    grad_kl = parameters_to_vector(torch.autograd.grad(kl, params, create_graph=True))
+        sub_obs, sub_context = obs, context
+    if fvp == "analytic":
+        fisher = AnalyticFisher(policy, sub_obs, sub_context, params)
 
-    def fvp(v: torch.Tensor) -> torch.Tensor:
-        hv = torch.autograd.grad(grad_kl.dot(v), params, retain_graph=True)
-        return parameters_to_vector(hv) + damping * v
+        def fisher_vector(v: torch.Tensor) -> torch.Tensor:
+            return fisher(v) + damping * v
+    elif fvp == "autograd":
+        if sub_obs is obs:
+            kl = mean_kl()
+        else:
+            with torch.no_grad():
+                sub_old = policy.distribution(sub_obs, sub_context)
+            kl = kl_divergence(sub_old, policy.distribution(sub_obs, sub_context)).mean()
+        grad_kl = parameters_to_vector(torch.autograd.grad(kl, params, create_graph=True))
 
-    step_dir = conjugate_gradient(fvp, g, cg_iters)
-    shs = step_dir.dot(fvp(step_dir))
+        def fisher_vector(v: torch.Tensor) -> torch.Tensor:
+            hv = torch.autograd.grad(grad_kl.dot(v), params, retain_graph=True)
+            return parameters_to_vector(hv) + damping * v
+    else:
+        raise ValueError(f"fvp must be autograd or analytic, not {fvp!r}")
+
+    step_dir = conjugate_gradient(fisher_vector, g, cg_iters)
+    shs = step_dir.dot(fisher_vector(step_dir))
     full_step = torch.sqrt(2 * max_kl / (shs + 1e-12)) * step_dir
     old_params = parameters_to_vector(params).detach()
     base = loss.item()

@@ -1,3 +1,4 @@
+import copy
 import math
 
 import numpy as np
@@ -5,6 +6,7 @@ import pytest
 import torch
 from torch.distributions import Independent, Normal, kl_divergence
 
+from mtirl.generator.fisher import AnalyticFisher
 from mtirl.generator.gae import gae
 from mtirl.generator.policies import CategoricalPolicy, GaussianPolicy, gaussian_log_prob
 from mtirl.generator.trpo import trpo_step
@@ -99,3 +101,60 @@ def test_absorbing_log_pi_is_zero_or_minus_the_entropy(continuous):
     expected = -zero.policy.distribution(obs, ctx).entropy()
     torch.testing.assert_close(le[absorbing], expected[absorbing])
     torch.testing.assert_close(le[~absorbing], lz[~absorbing])
+
+
+def autograd_fvp(policy, obs, ctx, v):
+    """F v as the KL's Hessian by double backward (trpo_step's autograd path, damping 0)."""
+    params = [p for p in policy.parameters() if p.requires_grad]
+    with torch.no_grad():
+        old = policy.distribution(obs, ctx)
+    kl = kl_divergence(old, policy.distribution(obs, ctx)).mean()
+    grad = torch.cat([g.reshape(-1) for g in torch.autograd.grad(kl, params, create_graph=True)])
+    return torch.cat([h.reshape(-1) for h in torch.autograd.grad(grad.dot(v), params)])
+
+
+@pytest.mark.parametrize("kind", ["gaussian", "categorical", "categorical-unique-rows"])
+def test_the_analytic_fisher_is_the_kls_hessian(kind):
+    torch.manual_seed(0)
+    if kind == "gaussian":
+        policy = GaussianPolicy(5, 3, 2, (16, 16))
+        obs = torch.randn(700, 5)
+    else:
+        policy = CategoricalPolicy(5, 3, 4, (16, 16), unique_rows=kind.endswith("rows"))
+        obs = torch.randn(40, 5).repeat(20, 1)  # 40 distinct rows, each 20 times
+    ctx = torch.nn.functional.one_hot(torch.arange(obs.shape[0]) % 3, 3).float()
+    params = [p for p in policy.parameters() if p.requires_grad]
+    fisher = AnalyticFisher(policy, obs, ctx, params)
+    if kind.endswith("rows"):
+        assert fisher.inputs[0].shape[0] == 120  # each distinct (s, c) once
+    for _ in range(3):
+        v = torch.randn(sum(p.numel() for p in params))
+        expected = autograd_fvp(policy, obs, ctx, v)
+        got = fisher(v)
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6 * expected.abs().max())
+        # and it is the symmetric positive semi-definite matrix a Fisher is
+        u = torch.randn_like(v)
+        assert torch.isclose(u.dot(fisher(v)), v.dot(fisher(u)), rtol=1e-4)
+        assert v.dot(got) >= 0
+
+
+def test_trpo_steps_agree_with_either_fisher_vector_product():
+    torch.manual_seed(1)
+    policy = GaussianPolicy(5, 3, 2, (16, 16))
+    obs, ctx = torch.randn(512, 5), torch.eye(3)[torch.arange(512) % 3]
+    actions, adv = torch.randn(512, 2), torch.randn(512)
+    steps = {}
+    for fvp in ("autograd", "analytic"):
+        p = copy.deepcopy(policy)
+        info = trpo_step(p, obs, ctx, actions, adv, max_kl=0.01, damping=0.1, cg_iters=10,
+                         backtrack_steps=10, fvp=fvp)
+        assert info["gen/step_accepted"] == 1.0
+        steps[fvp] = torch.cat([q.detach().reshape(-1) for q in p.parameters()])
+    before = torch.cat([q.detach().reshape(-1) for q in policy.parameters()])
+    # float32 conjugate gradient carries the products' rounding into its later iterations: at
+    # 10 iterations the steps differ by about 1e-3 of their length (2e-7 at 3)
+    a, b = steps["analytic"] - before, steps["autograd"] - before
+    assert (a - b).norm() < 1e-2 * b.norm()
+    with pytest.raises(ValueError, match="autograd or analytic"):
+        trpo_step(policy, obs, ctx, actions, adv, max_kl=0.01, damping=0.1, cg_iters=2,
+                  backtrack_steps=2, fvp="exact")
