@@ -46,11 +46,11 @@ def main() -> None:
           "Observations, terminations, truncations, success and position were equal bit for bit "
           "at every step (the check stops at the first difference).", "",
           "| suite | slot-steps compared | terminations (successes) | "
-          "largest reward difference (ulps) | seconds |",
-          "|---|---:|---:|---:|---:|"]
+          "largest reward difference (ulps of the reward) | (absolute) | seconds |",
+          "|---|---:|---:|---:|---:|---:|"]
     for suite, r in rows.items():
         md.append(f"| {suite} | {r['slot_steps']:,} | {r['terminations']} | "
-                  f"{r['reward_ulps']:g} | {r['seconds']} |")
+                  f"{r['reward_ulps']:g} | {r['reward_abs']:.2g} | {r['seconds']} |")
     differing = {f"{suite}: {env}": ulps for suite, r in rows.items()
                  for env, ulps in r.get("reward_ulps_by_env", {}).items()}
     md += ["", "Rewards that differed at all, largest difference by environment: "

@@ -524,8 +524,9 @@ def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
     (clipped by both); the others follow Meta-World's scripted expert with noise, so that
     episodes end in success and the terminations are compared too. Raises AssertionError at the
     first difference in an observation, a flag, ``success`` or ``position``; returns the largest
-    reward difference in units in the last place (``reward_ulps``, and by environment with the
-    two rewards where it occurred), the slot-steps compared and the terminations."""
+    reward difference in units in the last place of the reward (``reward_ulps``, and by
+    environment with the two rewards where it occurred) and in absolute terms (``reward_abs``),
+    the slot-steps compared and the terminations."""
     kw = dict(suite=suite, horizon=steps, hand_jitter=(0.05, 0.025, 0.025), object_jitter=0.03,
               terminate_on_success=True, position_scale=10.0)
     n_tasks = len(SUITE_TASKS[suite]())
@@ -539,7 +540,8 @@ def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
     context = torch.nn.functional.one_hot(torch.as_tensor(task_ids), n_tasks).float()
     rng = np.random.default_rng(seed)
     led = (np.arange(len(task_ids)) % 2 == 0)[:, None]
-    stats: dict[str, Any] = {"reward_ulps": 0.0, "slot_steps": 0, "terminations": 0}
+    stats: dict[str, Any] = {"reward_ulps": 0.0, "reward_abs": 0.0, "slot_steps": 0,
+                             "terminations": 0}
     names = [t.env_name for t in SUITE_TASKS[suite]()]
     by_env: dict[str, tuple[float, float, float]] = {}
 
@@ -561,6 +563,7 @@ def compare_with_metaworld(suite: str, starts: int, steps: int, seed: int = 0,
                 assert np.array_equal(got[4][key], want[4][key]), f"{where}: {key} differs"
             ulps = np.abs(got[1] - want[1]) / np.spacing(np.maximum(np.abs(want[1]), 1e-300))
             stats["reward_ulps"] = max(stats["reward_ulps"], float(ulps.max()))
+            stats["reward_abs"] = max(stats["reward_abs"], float(np.abs(got[1] - want[1]).max()))
             for i in np.flatnonzero(ulps > 0):
                 name = names[task_ids[i]]
                 if ulps[i] > by_env.get(name, (0.0,))[0]:

@@ -21,10 +21,17 @@ from mtirl.vector import WorkerVectorEnv
 def test_the_same_episodes_as_metaworld_step_for_step(suite: str, starts: int) -> None:
     """Two episodes per slot (the second from each slot's continuing stream, with the single
     reset_model): observations, terminations, truncations, success and position equal bit for
-    bit; the reward within 2 units in the last place (Meta-World takes norms with
-    ``np.linalg.norm``, a BLAS dot product; the batch sums the three squares in order)."""
+    bit; the reward within 4 units in the last place of the largest reward, 10.
+
+    Meta-World takes norms with ``np.linalg.norm``, a BLAS dot product whose kernel OpenBLAS
+    picks by CPU (on one AVX-512 CPU ``np.dot`` of a 3-vector equalled a chain of fused
+    multiply-adds, emulated exactly, on 3,000 of 3,000 random vectors); the batch sums the three
+    squares in order. A norm's last bit then moves a reward by one or two
+    units of 10's last place, which is 6 ulps of a reward near 2 and over 1,000 of a reward
+    near 0.006 in a tolerance's tail, so the bound is on the difference, not on each reward's
+    own ulps."""
     result = compare_with_metaworld(suite, starts=starts, steps=120, seed=4)
-    assert result["reward_ulps"] <= 2
+    assert result["reward_abs"] <= 4 * np.spacing(10.0)
     assert result["terminations"] >= 2  # the scripted slots succeeded and ended their episodes
     assert result["slot_steps"] > 400
 
