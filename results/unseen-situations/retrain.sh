@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Does S-GAIL's learned reward teach angles it never saw? A fresh generator (no demonstrations,
-# no discriminator) trained on two held-out angles, 11.25 and 326.25 degrees (the source's own
-# policy reached 40/40 and 27/40 on them), paid the source run's frozen reward; then the two
+# no discriminator) trained on two held-out angles, 11.25 and 326.25 degrees by default (the
+# source's own policy reached 39/40 on both), paid the source run's frozen reward; then the two
 # controls (0 on every step; the suite's own reward); one training at a time. Usage (from the
 # repository root):
 #   bash results/unseen-situations/retrain.sh [SOURCE_RUN] [ITERATIONS] [ANGLES]
