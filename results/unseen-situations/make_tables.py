@@ -160,6 +160,15 @@ def held_at_bar(e: dict) -> int:
     return sum(v >= BAR - 1e-6 for v in e["held"].values())
 
 
+def run_cells(e: dict) -> str:
+    """One run's table cells after its labels: training and held-out means, held-out tasks at
+    36/40, the first bar, iterations and wall time."""
+    held = list(e["held"].values())
+    first = e["first_bar"] if e["first_bar"] is not None else "-"
+    return (f"{statistics.mean(e['train'].values()):.2f} | {statistics.mean(held):.2f} | "
+            f"{held_at_bar(e)}/{len(held)} | {first} | {e['iterations']} | {e['wall']:.0f}")
+
+
 def against_k(found: dict[tuple[str, int, float], list[dict]], out: Path) -> list[str]:
     """Success against K on the whole circle: per method and K the median over seeds of the
     held-out mean and of the held-out angles at 36/40 (table lines; the figure written)."""
@@ -217,12 +226,7 @@ def reacher_section(found: dict[tuple[str, int, float], list[dict]], out: Path) 
              "|---|---|---|---|---|---|---|---|---|---|"]
     for (method, k, _), entries in sorted(found.items()):
         for e in sorted(entries, key=lambda e: e["seed"]):
-            held = list(e["held"].values())
-            lines.append(f"| {method} | {k} | {e['arc']:g} | {e['seed']} | "
-                         f"{statistics.mean(e['train'].values()):.2f} | {statistics.mean(held):.2f} | "
-                         f"{held_at_bar(e)}/{len(held)} | "
-                         f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
-                         f"{e['iterations']} | {e['wall']:.0f} |")
+            lines.append(f"| {method} | {k} | {e['arc']:g} | {e['seed']} | {run_cells(e)} |")
     lines += [""] + against_k(found, out)
     lines += ["### Each held-out angle (median over seeds, successes out of 40)", ""]
     for (method, k, arc), entries in sorted(found.items()):
@@ -246,12 +250,7 @@ def maze_section(mazes: dict[str, list[dict]], out: Path) -> list[str]:
              "first bar (training) | iterations | wall (s) |", "|---|---|---|---|---|---|---|---|"]
     for method, entries in sorted(mazes.items()):
         for e in sorted(entries, key=lambda e: e["seed"]):
-            held = list(e["held"].values())
-            lines.append(f"| {method} | {e['seed']} | {statistics.mean(e['train'].values()):.2f} "
-                         f"| {statistics.mean(held):.2f} | "
-                         f"{held_at_bar(e)}/{len(held)} | "
-                         f"{e['first_bar'] if e['first_bar'] is not None else '-'} | "
-                         f"{e['iterations']} | {e['wall']:.0f} |")
+            lines.append(f"| {method} | {e['seed']} | {run_cells(e)} |")
     lines.append("")
     for method, entries in sorted(mazes.items()):
         lines += [f"**{method}** ({len(entries)} seed{'s' * (len(entries) > 1)}), held-out "
