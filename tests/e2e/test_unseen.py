@@ -156,6 +156,44 @@ def test_held_out_evaluation_leaves_the_training_tasks_numbers_alone(ring_runs):
         assert {k: v for k, v in ra.items() if not k.startswith("eval/h")} == rb
 
 
+def test_the_angle_sweep_places_targets_and_contexts_as_the_suite_does(ring_runs):
+    """results/unseen-situations/angle_sweep.py rolls a run's policy out on angles of its own
+    choosing; on the run's training angles it must give the same episodes as the suite's env."""
+    import importlib.util
+    from pathlib import Path
+
+    from mtirl.rewards import load_run
+    from mtirl.rollout import collect
+
+    path = Path(__file__).parents[2] / "results" / "unseen-situations" / "angle_sweep.py"
+    module_spec = importlib.util.spec_from_file_location("angle_sweep", path)
+    sweep = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(sweep)
+    out, _, _ = ring_runs
+    run_dir = out / "held" / "reacher-ring" / "sgail" / "seed0"
+    run = load_run(run_dir, need_reward=False)
+    mine, context = sweep.ring_env(run.suite, np.array([0.0, 180.0]), 5)
+    env = run.suite.make_env(5, 11)
+    task = torch.as_tensor(np.asarray(env.task_ids), dtype=torch.int64)
+    np.testing.assert_array_equal(mine._targets, env._targets)
+    torch.testing.assert_close(context, run.algo.context(task), rtol=0, atol=0)
+    mine.close()
+    got = sweep.sweep(str(run_dir), np.array([0.0, 180.0]), 5, 11)
+    positions = []
+    batch = collect(env, run.algo.policy(), run.algo.context(task), horizon=run.suite.spec.horizon,
+                    terminal=run.run_spec.run.terminal, deterministic=True,
+                    generator=torch.Generator().manual_seed(0), seed=11, positions=positions)
+    env.close()
+    pos = np.stack(positions)
+    end = pos[np.minimum(batch.length.numpy(), pos.shape[0] - 1), np.arange(task.numel())]
+    np.testing.assert_array_equal(got["policy"], batch.success.numpy().reshape(2, 5).sum(1))
+    np.testing.assert_array_equal(got["end_radius"].ravel(), np.hypot(end[:, 0], end[:, 1]))
+    np.testing.assert_array_equal(got["train"], [0.0, 180.0])
+    # another angle is another context: the policy's fingertip ends elsewhere
+    other = sweep.sweep(str(run_dir), np.array([90.0, 270.0]), 5, 11)
+    assert not np.array_equal(other["end_angle"], got["end_angle"])
+
+
 def test_a_method_that_cannot_take_a_new_task_is_refused_in_one_line(tmp_path):
     done = cli("run", "--algo", "airl", "--suite", "reacher-ring", "--iterations", "1",
                "--out", str(tmp_path))
