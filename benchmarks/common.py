@@ -116,8 +116,9 @@ def train_to_bar(algo: str, suite: str, seeds: Iterable[int],
                              summary["phase_seconds"]["collect"] + summary["phase_seconds"]["update"]),
                          "phase_seconds": summary["phase_seconds"],
                          "final": summary["final"], "eval_trials": summary["eval_trials"]})
+            final = {task: row.get("success") for task, row in summary["final"].items()}
             print(f"{algo} on {suite}, seed {seed}: bar {summary['first_bar']}, "
-                  f"final {summary['final']}", flush=True)
+                  f"final success {final}", flush=True)
     return runs
 
 

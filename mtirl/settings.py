@@ -35,11 +35,12 @@ class GeneratorConfig:
     cg_iters: int = param(10, "TRPO conjugate-gradient iterations", ge=1)
     backtrack_steps: int = param(10, "TRPO line-search halvings", ge=1)
     fvp_samples: int = param(2048, "samples per Fisher-vector product (0 = whole batch)", ge=0)
-    fvp: Literal["autograd", "analytic"] = param(
-        "autograd", "how TRPO's Fisher-vector products are computed: autograd (the KL's Hessian by "
-        "double backward) or analytic (J^T M J v through the policy's layers: the same matrix to "
-        "rounding, fewer matrix products; the runs' last bits differ)",
-        choices=("autograd", "analytic"))
+    fvp: Literal["auto", "autograd", "analytic"] = param(
+        "auto", "how TRPO's Fisher-vector products are computed: analytic (J^T M J v through the "
+        "policy's layers: the same matrix to rounding, fewer matrix products), autograd (the "
+        "KL's Hessian by double backward; the results of releases before auto, bit for bit), or "
+        "auto: analytic for the built-in MLP policies, autograd for any other",
+        choices=("auto", "autograd", "analytic"))
     init: Literal["none", "bc"] = param(
         "none", "the generator's start: none (the papers' cold start; bc_init_steps > 0 still "
         "clones the policy inside the first update, after the first collection) or bc, a warm "

@@ -17,8 +17,9 @@ J v is one forward-mode pass through the layers (the tangent dz_l = dW_l x_l + d
 dx_{l+1} = a'(z_l) dz_l, with a' the leaky ReLU's slope of the saved pre-activation) and J^T u one
 backward pass (dW_l = g_l^T x_l); the forward pass itself runs once per TRPO step, not per
 product. That replaces autograd's double backward through the KL's gradient, the same matrix
-to rounding (``generator.fvp = autograd`` keeps that path, the default, whose results are the
-earlier releases' bit for bit). Rows the batch repeats (a grid's few hundred distinct (s, c)
+to rounding (``generator.fvp = autograd`` keeps that path, whose results are the earlier
+releases' bit for bit; the default, ``auto``, takes this one wherever the policy is one it
+knows, and autograd's otherwise). Rows the batch repeats (a grid's few hundred distinct (s, c)
 inputs) are taken once each, weighted by their count.
 """
 
@@ -31,6 +32,11 @@ from mtirl.generator.policies import CategoricalPolicy, ConditionedPolicy, Gauss
 from mtirl.nets import UniqueRowsMLP, unique_row_groups
 
 
+class UnsupportedPolicy(TypeError):
+    """The policy is not one whose Fisher is written out here (its class, its layers or its
+    trainable parameters); ``generator.fvp = auto`` then takes autograd's double backward."""
+
+
 class AnalyticFisher:
     """v -> F v at the policy's current parameters on a fixed batch (obs [B, d], context [B, k]),
     in the order of `params` (the policy's trainable parameters, as parameters_to_vector takes
@@ -39,12 +45,13 @@ class AnalyticFisher:
     def __init__(self, policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tensor,
                  params: list[nn.Parameter]) -> None:
         if not isinstance(policy, (GaussianPolicy, CategoricalPolicy)):
-            raise TypeError(f"no analytic Fisher for {type(policy).__name__}")
+            raise UnsupportedPolicy(f"no analytic Fisher for {type(policy).__name__}")
         layers = list(policy.net)
         self.linears: list[nn.Linear] = [m for m in layers if isinstance(m, nn.Linear)]
         slopes = [m.negative_slope for m in layers if isinstance(m, nn.LeakyReLU)]
         if len(slopes) != len(self.linears) - 1 or len(layers) != 2 * len(self.linears) - 1:
-            raise TypeError("the analytic Fisher needs Linear layers with a leaky ReLU between")
+            raise UnsupportedPolicy("the analytic Fisher needs Linear layers with a leaky ReLU "
+                                    "between")
         with torch.no_grad():
             x = policy_input(obs, context)
             x = x.reshape(-1, x.shape[-1])
@@ -83,7 +90,8 @@ class AnalyticFisher:
         if self.log_std is not None:
             mine.append(self.log_std)
         if sorted(order.get(id(p), -1) for p in mine) != list(range(len(params))):
-            raise TypeError("the analytic Fisher needs exactly the policy's layers as parameters")
+            raise UnsupportedPolicy("the analytic Fisher needs exactly the policy's layers as "
+                                    "parameters")
         self.params = params
         self.slots = [order[id(p)] for p in mine]
 

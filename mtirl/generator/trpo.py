@@ -18,7 +18,7 @@ import torch
 from torch.distributions import kl_divergence
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
-from mtirl.generator.fisher import AnalyticFisher
+from mtirl.generator.fisher import AnalyticFisher, UnsupportedPolicy
 from mtirl.generator.policies import ConditionedPolicy
 
 
@@ -46,14 +46,15 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
               actions: torch.Tensor, advantages: torch.Tensor, *, max_kl: float, damping: float,
               cg_iters: int, backtrack_steps: int, backtrack_ratio: float = 0.5,
               fvp_samples: int = 0, generator: torch.Generator | None = None,
-              fvp: str = "autograd") -> dict[str, float]:
+              fvp: str = "auto") -> dict[str, float]:
     """One TRPO update on flat batches (obs [B, d], context [B, k], actions, advantages [B]).
 
     With `fvp_samples` > 0, Fisher-vector products use that many randomly chosen samples (the
     usual subsampled-Fisher economy); the gradient, surrogate and KL check use the whole batch.
     `fvp` is how F v is computed: ``autograd``, the KL's Hessian by double backward, or
     ``analytic``, J^T M J v through the policy's layers (:mod:`mtirl.generator.fisher`; the same
-    matrix to rounding).
+    matrix to rounding, in fewer matrix products), or ``auto`` (the default): analytic where
+    the policy is one it knows (the MLP Gaussian and categorical policies), autograd otherwise.
     """
     params = [p for p in policy.parameters() if p.requires_grad]
     with torch.no_grad():
@@ -77,12 +78,21 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
         sub_obs, sub_context = obs[idx], context[idx]
     else:
         sub_obs, sub_context = obs, context
-    if fvp == "analytic":
-        fisher = AnalyticFisher(policy, sub_obs, sub_context, params)
+    if fvp not in ("auto", "analytic", "autograd"):
+        raise ValueError(f"fvp must be auto, autograd or analytic, not {fvp!r}")
+    fisher = None
+    if fvp != "autograd":
+        try:
+            fisher = AnalyticFisher(policy, sub_obs, sub_context, params)
+        except UnsupportedPolicy:
+            if fvp == "analytic":
+                raise
+    if fisher is not None:
+        analytic = fisher
 
         def fisher_vector(v: torch.Tensor) -> torch.Tensor:
-            return fisher(v) + damping * v
-    elif fvp == "autograd":
+            return analytic(v) + damping * v
+    else:
         if sub_obs is obs:
             kl = mean_kl()
         else:
@@ -94,8 +104,6 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
         def fisher_vector(v: torch.Tensor) -> torch.Tensor:
             hv = torch.autograd.grad(grad_kl.dot(v), params, retain_graph=True)
             return parameters_to_vector(hv) + damping * v
-    else:
-        raise ValueError(f"fvp must be autograd or analytic, not {fvp!r}")
 
     step_dir = conjugate_gradient(fisher_vector, g, cg_iters)
     shs = step_dir.dot(fisher_vector(step_dir))

@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch.distributions import Independent, Normal, kl_divergence
 
-from mtirl.generator.fisher import AnalyticFisher
+from mtirl.generator.fisher import AnalyticFisher, UnsupportedPolicy
 from mtirl.generator.gae import gae
 from mtirl.generator.policies import CategoricalPolicy, GaussianPolicy, gaussian_log_prob
 from mtirl.generator.trpo import trpo_step
@@ -155,6 +155,29 @@ def test_trpo_steps_agree_with_either_fisher_vector_product():
     # 10 iterations the steps differ by about 1e-3 of their length (2e-7 at 3)
     a, b = steps["analytic"] - before, steps["autograd"] - before
     assert (a - b).norm() < 1e-2 * b.norm()
-    with pytest.raises(ValueError, match="autograd or analytic"):
+    with pytest.raises(ValueError, match="auto, autograd or analytic"):
         trpo_step(policy, obs, ctx, actions, adv, max_kl=0.01, damping=0.1, cg_iters=2,
                   backtrack_steps=2, fvp="exact")
+
+
+def stepped(policy, fvp, obs, ctx, actions, adv):
+    p = copy.deepcopy(policy)
+    trpo_step(p, obs, ctx, actions, adv, max_kl=0.01, damping=0.1, cg_iters=10,
+              backtrack_steps=10, fvp=fvp)
+    return torch.cat([q.detach().reshape(-1) for q in p.parameters()])
+
+
+def test_auto_takes_the_analytic_fisher_where_it_can_and_autograd_where_it_cannot():
+    torch.manual_seed(2)
+    obs, ctx = torch.randn(256, 5), torch.eye(3)[torch.arange(256) % 3]
+    actions, adv = torch.randn(256, 2), torch.randn(256)
+    known = GaussianPolicy(5, 3, 2, (16, 16))
+    auto = stepped(known, "auto", obs, ctx, actions, adv)
+    assert torch.equal(auto, stepped(known, "analytic", obs, ctx, actions, adv))
+    assert not torch.equal(auto, stepped(known, "autograd", obs, ctx, actions, adv))
+    other = GaussianPolicy(5, 3, 2, (16, 16))
+    other.net[1] = torch.nn.Tanh()  # layers the analytic Fisher does not write out
+    assert torch.equal(stepped(other, "auto", obs, ctx, actions, adv),
+                       stepped(other, "autograd", obs, ctx, actions, adv))
+    with pytest.raises(UnsupportedPolicy, match="leaky ReLU"):
+        stepped(other, "analytic", obs, ctx, actions, adv)
