@@ -227,6 +227,25 @@ def is_complete(path: Path, resolved: dict[str, Any]) -> bool:
     return summary.get("status") == "complete" and stored_config(path) == resolved
 
 
+_MISSING = object()
+
+
+def config_differences(stored: Mapping[str, Any], resolved: Mapping[str, Any],
+                       prefix: str = "") -> list[str]:
+    """The dotted keys where two resolved configs differ, each as ``key: stored -> resolved``
+    (``(absent)`` where one side lacks the key, as a run made before a setting existed does)."""
+    out: list[str] = []
+    for key in sorted(set(stored) | set(resolved)):
+        a, b = stored.get(key, _MISSING), resolved.get(key, _MISSING)
+        name = f"{prefix}{key}"
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            out.extend(config_differences(a, b, f"{name}."))
+        elif a != b:
+            shown = ["(absent)" if v is _MISSING else json.dumps(v) for v in (a, b)]
+            out.append(f"{name}: {shown[0]} -> {shown[1]}")
+    return out
+
+
 def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
     """Run one cell (in a worker process); returns its outcome, never raises.
 
@@ -250,8 +269,10 @@ def run_cell(cell: Cell, out: Path) -> dict[str, Any]:
         # before execute takes the lock, execute then finds it done instead of running it again.
         fresh_or_same = stored is None or stored == spec.resolved()
         if not fresh_or_same and not cell.force:
+            keys = config_differences(stored, spec.resolved())
+            shown = "; ".join(keys[:3]) + (f"; {len(keys) - 3} more" if len(keys) > 3 else "")
             return {"cell": cell.label, "status": "differs",
-                    "note": f"{path} holds a run of another configuration; left alone "
+                    "note": f"{path} holds a run of another configuration ({shown}); left alone "
                             "(--force replaces it)"}
         summary = execute(spec, out, resume=fresh_or_same, force=not fresh_or_same)
         (path / "error.txt").unlink(missing_ok=True)  # an earlier failure's, now outdated

@@ -45,6 +45,7 @@ def test_matrix_leaves_a_cell_of_another_configuration_alone(tmp_path):
     again = runner.invoke(app, [*base, "--algos", "sgail", "--seeds", "0", "--iterations", "2"])
     assert again.exit_code == 2, again.output
     assert "left alone" in again.output and "--force" in again.output
+    assert "run.iterations: 3 -> 2" in again.output  # the note names what differs
     assert snapshot(tmp_path / "grid2/sgail/seed0") == before  # the 3-iteration run is whole
     index = {e["dir"]: e for e in json.loads((tmp_path / "matrix.json").read_text())}
     assert index["grid2/sgail/seed0"]["status"] == "complete"

@@ -6,7 +6,7 @@ from typer.testing import CliRunner
 
 from mtirl.cli import app
 from mtirl.errors import ConfigError
-from mtirl.matrix import Cell, Variant, parse_seeds, run_matrix, write_index
+from mtirl.matrix import Cell, Variant, config_differences, parse_seeds, run_matrix, write_index
 
 runner = CliRunner()
 SHORT = {"run.iterations": "2", "run.envs_per_task": "4", "run.eval_every": "1",
@@ -19,6 +19,17 @@ def test_seed_ranges():
     for bad in ("3-1", "x", "-2", "1,1"):
         with pytest.raises(ConfigError):
             parse_seeds(bad)
+
+
+def test_config_differences_name_each_dotted_key_and_an_absent_one():
+    stored = {"run": {"iterations": 3, "seed": 0}, "generator": {"hidden": [64, 64]}}
+    resolved = {"run": {"iterations": 2, "seed": 0},
+                "generator": {"hidden": [64, 64], "fvp": "auto"}}
+    assert config_differences(stored, resolved) == [
+        'generator.fvp: (absent) -> "auto"', "run.iterations: 3 -> 2"]
+    assert config_differences(stored, stored) == []
+    # a section that is a value on one side and a table on the other is one difference
+    assert config_differences({"a": 1}, {"a": {"b": 1}}) == ['a: 1 -> {"b": 1}']
 
 
 def test_failing_cell_is_recorded_and_the_rest_complete_then_rerun_skips(tmp_path):
