@@ -18,7 +18,7 @@ from mtirl import registry
 from mtirl.api import available_cores
 from mtirl.demos import get_demos
 from mtirl.rollout import collect
-from mtirl.runner import algorithm_context, execute, resolve
+from mtirl.runner import build_algorithm, execute, resolve
 
 
 def machine() -> dict[str, Any]:
@@ -45,7 +45,7 @@ def sgail_setup(case: str, iterations: int, overrides: Mapping[str, str] | None 
     spec = resolve("sgail", name, 0, sets | dict(overrides or {}), iterations=iterations)
     suite = registry.load_suite(name)(spec.suite_config)
     demos, _ = get_demos(suite, spec.run.demos, spec.run.demo_seed, spec.run.terminal)
-    algo = registry.load_algorithm("sgail")(algorithm_context(spec, suite), spec.algo_config)
+    algo = build_algorithm(registry.load_algorithm("sgail"), spec, suite)
     return spec, suite, demos, algo
 
 

@@ -2,13 +2,70 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
 
 import torch
 from torch import nn
 
 from mtirl.api import SuiteSpec
+
+THIN_INPUTS = 16
+"""A first layer with fewer inputs than this is a :class:`ThinInputLinear` (unless turned off)."""
+
+_THIN_INPUT_GRAD: contextvars.ContextVar[bool] = contextvars.ContextVar("thin_input_grad",
+                                                                        default=True)
+
+
+@contextlib.contextmanager
+def layer_options(*, thin_input_grad: bool) -> Iterator[None]:
+    """Networks that :func:`mlp` builds inside the block take thin first layers as
+    :class:`ThinInputLinear` (true, the default outside any block) or as plain
+    :class:`torch.nn.Linear` (false: the gradients of versions before it, bit for bit)."""
+    token = _THIN_INPUT_GRAD.set(thin_input_grad)
+    try:
+        yield
+    finally:
+        _THIN_INPUT_GRAD.reset(token)
+
+
+class _ContiguousGrad(torch.autograd.Function):
+    """The identity whose backward hands on a contiguous gradient (a parameter's gradient in the
+    parameter's own layout, as code that flattens gradients with ``view`` expects). Its backward
+    is made of differentiable operations, so second-order gradients pass through it."""
+
+    @staticmethod
+    def forward(ctx: Any, x: torch.Tensor) -> torch.Tensor:
+        return x.view_as(x)
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> torch.Tensor:
+        return grad.contiguous()
+
+
+class ThinInputLinear(nn.Linear):
+    """``nn.Linear`` for a layer with few inputs: y = x W^T + b, the same function and
+    parameters, its weight's gradient dL/dW = (x^T dL/dy)^T computed in that order.
+
+    ``F.linear`` hands autograd W^T as a transposed view, and autograd then computes the weight's
+    gradient in W's own layout, dL/dW = (dL/dy)^T x: a [out, B] x [B, in] product whose result
+    has `in` (8-15) columns, which the BLAS kernels run at a fraction of their speed (2.36 ms at
+    B = 6,400 in reacher2's profile, against 0.38 ms for x^T dL/dy). Giving the product a
+    contiguous copy of W^T (out x in numbers, copied once per forward) makes autograd take
+    x^T dL/dy, an [in, B] x [B, out] product (its transpose handed on as a contiguous
+    gradient, in W's layout). The sum over the batch runs in another order, so
+    the weight's gradient (and, through the copy's layout, the input's) differ in their last
+    bits from ``nn.Linear``'s; see README, "Determinism"."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight_t = _ContiguousGrad.apply(self.weight).t().contiguous()
+        if x.dim() == 2:
+            return torch.addmm(self.bias, x, weight_t)
+        flat = x.reshape(-1, x.shape[-1])
+        return torch.addmm(self.bias, flat, weight_t).reshape(*x.shape[:-1], weight_t.shape[1])
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01,
@@ -16,13 +73,17 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01
     """in -> hidden... -> out with leaky-ReLU between layers (the S-GAIL code's choice).
 
     `unique_rows` (for suites with ``SuiteSpec.finite_states``) gives a :class:`UniqueRowsMLP`:
-    the same layers and parameters, evaluated once per distinct input row."""
+    the same layers and parameters, evaluated once per distinct input row. A first layer with
+    fewer than :data:`THIN_INPUTS` inputs is a :class:`ThinInputLinear` (the same parameters
+    and state-dict keys) unless built inside ``layer_options(thin_input_grad=False)``."""
     layers: list[nn.Module] = []
     last = in_dim
+    thin = _THIN_INPUT_GRAD.get() and in_dim < THIN_INPUTS
     for width in hidden:
-        layers += [nn.Linear(last, width), nn.LeakyReLU(slope)]
+        first = ThinInputLinear if thin and not layers else nn.Linear
+        layers += [first(last, width), nn.LeakyReLU(slope)]
         last = width
-    layers.append(nn.Linear(last, out_dim))
+    layers.append((ThinInputLinear if thin and not layers else nn.Linear)(last, out_dim))
     return UniqueRowsMLP(*layers) if unique_rows else nn.Sequential(*layers)
 
 

@@ -52,7 +52,7 @@ from mtirl.runner import (
     ProgressFn,
     RunSpec,
     Training,
-    algorithm_context,
+    build_algorithm,
     check_memory,
     open_folder,
 )
@@ -277,7 +277,7 @@ def execute_retrain(spec: RetrainSpec, *, force: bool = False,
     A folder that holds a run already is refused unless `force`."""
     run_spec, suite, path = spec.run_spec, spec.suite, spec.path
     check_memory(suite.spec, run_spec.run)
-    algo = Retrain(algorithm_context(run_spec, suite), run_spec.algo_config, spec.source)
+    algo = build_algorithm(Retrain, run_spec, suite, spec.source)
     with RunLock(path):
         open_folder(path, run_spec, force=force)
         return _RetrainTraining(algo, run_spec, suite, path).run(progress)

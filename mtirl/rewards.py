@@ -31,7 +31,7 @@ from mtirl.api import Algorithm, Suite
 from mtirl.config import from_dict
 from mtirl.errors import MtirlError, UnknownNameError
 from mtirl.eval_setup import task_context
-from mtirl.runner import RunConfig, RunSpec, algorithm_context, load_checkpoint
+from mtirl.runner import RunConfig, RunSpec, build_algorithm, load_checkpoint
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,9 @@ def load_run(run_dir: Path | str, *, need_reward: bool = True) -> LoadedRun:
     """Rebuild the run in `run_dir` (a folder ``mtirl run`` wrote) from its ``config.json`` and
     ``checkpoint.pt``.
 
-    The algorithm is built as the runner builds it, ``Algorithm(algorithm_context(run_spec,
-    suite), config)``, then given the checkpoint's state. With
+    The algorithm is built as the runner builds it (:func:`mtirl.runner.build_algorithm`:
+    ``Algorithm(algorithm_context(run_spec, suite), config)`` with the run's layer options),
+    then given the checkpoint's state. With
     `need_reward` (the default) an algorithm that learns no reward (``learns_reward = False``,
     e.g. bc) is refused before its checkpoint is read. Every failure is one
     :class:`~mtirl.errors.MtirlError` line.
@@ -118,7 +119,7 @@ def load_run(run_dir: Path | str, *, need_reward: bool = True) -> LoadedRun:
                          f"{path} has no reward to use")
     suite = registry.load_suite(run_spec.suite)(run_spec.suite_config)
     checkpoint = load_checkpoint(path / "checkpoint.pt")
-    algo = algo_cls(algorithm_context(run_spec, suite), run_spec.algo_config)
+    algo = build_algorithm(algo_cls, run_spec, suite)
     try:
         algo.load_state_dict(checkpoint["algorithm"])
     except (KeyError, RuntimeError, ValueError, TypeError) as exc:

@@ -41,6 +41,7 @@ from mtirl.errors import ConfigError, MtirlError, PluginLoadError, RunDirError, 
 from mtirl.evaluation import EvalSetup, at_bar, close_all, evaluators
 from mtirl.fileio import atomic_write, atomic_write_text
 from mtirl.lock import RunLock
+from mtirl.nets import layer_options
 from mtirl.record import finish_rrd, has_end, repair_rrd
 from mtirl.rollout import collect
 from mtirl.settings import RunConfig
@@ -86,6 +87,14 @@ def algorithm_context(run_spec: RunSpec, suite: Suite) -> AlgorithmContext:
     if spec.finite_states and not run_spec.run.unique_rows:
         spec = dataclasses.replace(spec, finite_states=False)
     return AlgorithmContext(spec, run_spec.seed, run_spec.run.iterations, tabular=suite.tabular())
+
+
+def build_algorithm(algo_cls: Callable[..., Algorithm], run_spec: RunSpec, suite: Suite,
+                    *args: Any) -> Algorithm:
+    """``algo_cls(algorithm_context(run_spec, suite), run_spec.algo_config, *args)``, its
+    networks built with the run's layer options (``run.thin_input_grad``)."""
+    with layer_options(thin_input_grad=run_spec.run.thin_input_grad):
+        return algo_cls(algorithm_context(run_spec, suite), run_spec.algo_config, *args)
 
 
 def _split_overrides(overrides: Mapping[str, str]) -> dict[str, dict[str, str]]:
@@ -441,8 +450,7 @@ class Training:
         torch.set_num_threads(run.threads)
         self.update_threads = run.update_threads or available_cores()
         if algo is None:
-            algo = registry.load_algorithm(run_spec.algo)(algorithm_context(run_spec, suite),
-                                                          run_spec.algo_config)
+            algo = build_algorithm(registry.load_algorithm(run_spec.algo), run_spec, suite)
         self.algo: Algorithm = algo
         self.collect_gen = torch.Generator().manual_seed(seed)
         self.eval_gen = torch.Generator().manual_seed(seed + 1)  # sampled evaluation actions

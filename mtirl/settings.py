@@ -127,5 +127,10 @@ class RunConfig:
         "evaluate each distinct input row once per pass: the same function and gradients, "
         "summed in another order, so the last bits of results differ from false's (false "
         "reproduces results of versions before it)")
+    thin_input_grad: bool = param(
+        True, "networks' first layers with fewer than 16 inputs take their weight gradient as "
+        "(x^T g)^T, a product the BLAS runs several times faster than autograd's g^T x: the same "
+        "function, its sums in another order, so the last bits of results differ from false's "
+        "(false reproduces results of versions before it)")
     sinks: tuple[str, ...] = param(("rerun",), "output sinks besides metrics.jsonl, by name in the "
                                    "entry-point group mtirl.sinks (rerun = recording.rrd)")
