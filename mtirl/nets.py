@@ -62,9 +62,7 @@ class ThinInputLinear(nn.Linear):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         weight_t = _ContiguousGrad.apply(self.weight).t().contiguous()
-        if x.dim() == 2:
-            return torch.addmm(self.bias, x, weight_t)
-        flat = x.reshape(-1, x.shape[-1])
+        flat = x.reshape(-1, x.shape[-1])  # a 2-D input is its own view
         return torch.addmm(self.bias, flat, weight_t).reshape(*x.shape[:-1], weight_t.shape[1])
 
 
@@ -76,14 +74,11 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01
     the same layers and parameters, evaluated once per distinct input row. A first layer with
     fewer than :data:`THIN_INPUTS` inputs is a :class:`ThinInputLinear` (the same parameters
     and state-dict keys) unless built inside ``layer_options(thin_input_grad=False)``."""
-    layers: list[nn.Module] = []
-    last = in_dim
+    dims = [in_dim, *hidden, out_dim]
     thin = _THIN_INPUT_GRAD.get() and in_dim < THIN_INPUTS
-    for width in hidden:
-        first = ThinInputLinear if thin and not layers else nn.Linear
-        layers += [first(last, width), nn.LeakyReLU(slope)]
-        last = width
-    layers.append((ThinInputLinear if thin and not layers else nn.Linear)(last, out_dim))
+    layers: list[nn.Module] = [(ThinInputLinear if thin else nn.Linear)(dims[0], dims[1])]
+    for i, o in zip(dims[1:-1], dims[2:], strict=True):
+        layers += [nn.LeakyReLU(slope), nn.Linear(i, o)]
     return UniqueRowsMLP(*layers) if unique_rows else nn.Sequential(*layers)
 
 

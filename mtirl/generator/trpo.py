@@ -42,6 +42,18 @@ def conjugate_gradient(fvp: Callable[[torch.Tensor], torch.Tensor], b: torch.Ten
     return x
 
 
+def _analytic_fisher(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tensor,
+                     params: list[torch.nn.Parameter], *, required: bool) -> AnalyticFisher | None:
+    """The analytic Fisher of `policy` on the batch, or None where the policy is not one it
+    knows (raised instead when `required`)."""
+    try:
+        return AnalyticFisher(policy, obs, context, params)
+    except UnsupportedPolicy:
+        if required:
+            raise
+        return None
+
+
 def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tensor,
               actions: torch.Tensor, advantages: torch.Tensor, *, max_kl: float, damping: float,
               cg_iters: int, backtrack_steps: int, backtrack_ratio: float = 0.5,
@@ -80,18 +92,12 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
         sub_obs, sub_context = obs, context
     if fvp not in ("auto", "analytic", "autograd"):
         raise ValueError(f"fvp must be auto, autograd or analytic, not {fvp!r}")
-    fisher = None
-    if fvp != "autograd":
-        try:
-            fisher = AnalyticFisher(policy, sub_obs, sub_context, params)
-        except UnsupportedPolicy:
-            if fvp == "analytic":
-                raise
+    fisher = None if fvp == "autograd" else _analytic_fisher(
+        policy, sub_obs, sub_context, params, required=fvp == "analytic")
     if fisher is not None:
-        analytic = fisher
 
-        def fisher_vector(v: torch.Tensor) -> torch.Tensor:
-            return analytic(v) + damping * v
+        def fisher_vector(v: torch.Tensor, fisher: AnalyticFisher = fisher) -> torch.Tensor:
+            return fisher(v) + damping * v
     else:
         if sub_obs is obs:
             kl = mean_kl()
