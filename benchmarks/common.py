@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import platform
 import statistics
@@ -94,6 +95,47 @@ def sgail_iterations(case: str, iterations: int,
     finally:
         batches.close()
     return rows
+
+
+def matmul_rate(threads: int = 1, products: int = 100, warm: int = 0) -> float:
+    """GFLOP/s of `products` float32 products [4096, 128] x [128, 128] on `threads` torch
+    threads, now (after `warm` untimed ones); the thread count is 1 again afterwards."""
+    torch.set_num_threads(threads)
+    try:
+        a, b = torch.randn(4096, 128), torch.randn(128, 128)
+        for _ in range(warm):
+            a @ b
+        start = time.perf_counter()
+        for _ in range(products):
+            a @ b
+        return products * 2 * 4096 * 128 * 128 / (time.perf_counter() - start) / 1e9
+    finally:
+        torch.set_num_threads(1)
+
+
+class SavedUpdate:
+    """S-GAIL on `case` (:func:`sgail_setup`) after two iterations of collect + update (out of
+    the start), with its third batch and its state saved: :meth:`restore` puts that state back,
+    :meth:`timed` restores it and times one update on that batch."""
+
+    def __init__(self, case: str) -> None:
+        self.spec, self.suite, self.demos, self.algo = sgail_setup(case, 3)
+        for it, batch in enumerate(sgail_batches(self.spec, self.suite, self.algo, 3)):
+            if it < 2:  # leave the start; the third iteration's batch is the one timed
+                self.algo.update(self.demos, batch)
+        self.batch = batch
+        self.state, self.iteration = copy.deepcopy(self.algo.state_dict()), self.algo.iteration
+
+    def restore(self) -> None:
+        self.algo.load_state_dict(copy.deepcopy(self.state))
+        self.algo.iteration = self.iteration
+
+    def timed(self) -> float:
+        """Seconds of one update from the saved state."""
+        self.restore()
+        start = time.perf_counter()
+        self.algo.update(self.demos, self.batch)
+        return time.perf_counter() - start
 
 
 def repeat(fn: Callable[[], float], repeats: int) -> dict[str, float]:

@@ -30,6 +30,13 @@ Everything is measured in this one invocation, one thing at a time. Rates are me
   of a [4096, 128] x [128, 128] product.
 
 Writes ``limits.json`` and ``limits.md``.
+
+With ``--rounds R`` the suites are measured in alternation instead, round after round, each
+round taking for every suite in turn the matmul rate, bare two-core mj_step, and S-GAIL's
+training over `iterations` iterations, so that a slow spell of this shared machine falls on the
+limit and on training alike. Reported per suite: training, the limit and training / limit, and
+the update against its floor, each computed within its round, median (min-max) over rounds.
+Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, sgail_iterations, split_variant, spread
+from common import machine, matmul_rate, sgail_iterations, split_variant, spread
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext
@@ -222,18 +229,10 @@ def _macs(module: torch.nn.Module) -> int:
 
 
 def matmul_gflops(threads: int, repeats: int) -> float:
-    torch.set_num_threads(threads)
-    a, b = torch.randn(4096, 128), torch.randn(128, 128)
-    for _ in range(20):
-        a @ b
-    rates = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(200):
-            a @ b
-        rates.append(200 * 2 * 4096 * 128 * 128 / (time.perf_counter() - start) / 1e9)
-    torch.set_num_threads(1)
-    return statistics.median(rates)
+    """The median of `repeats` float32 matmul rates (:func:`common.matmul_rate`, 200 products
+    each) on `threads` threads."""
+    return statistics.median(matmul_rate(threads, 200, warm=20 if i == 0 else 0)
+                             for i in range(repeats))
 
 
 def update_flops(suite_name: str) -> dict[str, float]:
@@ -281,7 +280,14 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     parser.add_argument("--markdown-only", action="store_true",
                         help="rewrite limits.md from the limits.json already there")
+    parser.add_argument("--rounds", type=int, default=0,
+                        help="measure the suites in alternation, this many rounds")
+    parser.add_argument("--name", default="limits_alternated",
+                        help="the alternated measurement's file name")
     args = parser.parse_args()
+    if args.rounds:
+        alternated(args)
+        return
     if args.markdown_only:
         write_markdown(json.loads((args.out / "limits.json").read_text()), args.out / "limits.md")
         return
@@ -345,6 +351,62 @@ def main() -> None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "limits.json").write_text(json.dumps(result, indent=2) + "\n")
     write_markdown(result, args.out / "limits.md")
+
+
+def alternated(args: argparse.Namespace) -> None:
+    """``--rounds``: the suites in alternation, training against the limit within each round."""
+    torch.set_num_threads(1)
+    suites = args.suites.split(",")
+    flops = {name: sum(update_flops(name).values()) for name in suites}
+    rows: dict[str, list[dict[str, float]]] = {name: [] for name in suites}
+    for round_ in range(args.rounds):
+        for name in suites:
+            base = name.split("+")[0]
+            mm = matmul_rate(1, 200, warm=20)
+            bare2 = (bare_rate_two_cores(base, args.slots, args.bare_steps) if base in MUJOCO
+                     else None)
+            loop = loop_rates(name, args.iterations)
+            floor_s = flops[name] / (mm * 1e9)
+            limit = limit_rate(loop["steps_per_iteration"], floor_s, bare2)
+            rows[name].append({"matmul_gflops": mm, "bare_2cores": bare2 or 0.0,
+                               "training": loop["training"], "limit": limit,
+                               "training_over_limit": loop["training"] / limit,
+                               "update_ms": loop["update_ms_per_iteration"],
+                               "floor_ms": 1000 * floor_s,
+                               "update_over_floor": loop["update_ms_per_iteration"] / 1000 / floor_s})
+            print(f"round {round_ + 1}/{args.rounds} {name}: training {loop['training']:,.0f}/s, "
+                  f"{rows[name][-1]['training_over_limit']:.0%} of the limit, update "
+                  f"{rows[name][-1]['update_over_floor']:.2f}x its floor", flush=True)
+    command = (f"python benchmarks/limits.py --suites {args.suites} --rounds {args.rounds} "
+               f"--iterations {args.iterations}")
+    result = {"machine": machine(), "command": command, "update_gflop": {
+        k: v / 1e9 for k, v in flops.items()}, "suites": {
+        name: {key: spread([r[key] for r in rs]) for key in rs[0]} | {"rounds": rs}
+        for name, rs in rows.items()}}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=1) + "\n")
+
+    def cell(d: dict[str, float], fmt: str) -> str:
+        return f"{d['median']:{fmt}} ({d['min']:{fmt}}-{d['max']:{fmt}})"
+
+    md = ["# Limits, measured in alternation", "",
+          f"Command: `{command}`. {result['machine']['cpus']} CPUs. In every round each suite "
+          "in turn: the float32 matmul rate ([4096, 128] x [128, 128], one thread), bare "
+          "two-core mj_step, then S-GAIL's collect + update loop (run defaults, no evaluation); "
+          "the limit and both ratios are taken within the round. Median (min-max) over rounds.",
+          "", "| suite | matmul GFLOP/s | bare mj_step, 2 cores | training (steps/s) | limit "
+          "(steps/s) | training / limit | update (ms) | floor (ms) | update / floor |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, r in result["suites"].items():
+        bare = cell(r["bare_2cores"], ",.0f") if name.split("+")[0] in MUJOCO else "-"
+        md.append(f"| {name} | {cell(r['matmul_gflops'], '.1f')} | {bare} | "
+                  f"{cell(r['training'], ',.0f')} | {cell(r['limit'], ',.0f')} | "
+                  f"{cell(r['training_over_limit'], '.0%')} | {cell(r['update_ms'], '.0f')} | "
+                  f"{cell(r['floor_ms'], '.0f')} | {cell(r['update_over_floor'], '.2f')} |")
+    md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread at the "
+           "round's matmul rate + those steps at the round's bare two-core mj_step)."]
+    (args.out / f"{args.name}.md").write_text("\n".join(md) + "\n")
+    print("\n".join(md))
 
 
 def held_back(r: dict[str, Any]) -> str:

@@ -17,43 +17,14 @@ uses by default. Writes ``NAME.{json,md}``.
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import statistics
-import time
 from pathlib import Path
 from typing import Any
 
 import torch
-from common import machine, sgail_batches, sgail_setup, spread
+from common import SavedUpdate, machine, matmul_rate, spread
 from limits import flops_of
-
-
-def prepared(case: str) -> tuple[tuple[Any, Any, Any, tuple[dict, int]], float]:
-    """S-GAIL on `case` after two iterations, and its third batch: ((algo, demos, batch, state),
-    the update's FLOPs)."""
-    spec, suite, demos, algo = sgail_setup(case, 3)
-    for it, batch in enumerate(sgail_batches(spec, suite, algo, 3)):
-        if it < 2:  # leave the start; the third iteration's batch is the one timed
-            algo.update(demos, batch)
-    flops = sum(flops_of(algo, batch, demos, spec.algo_config).values())
-    return (algo, demos, batch, (copy.deepcopy(algo.state_dict()), algo.iteration)), flops
-
-
-def matmul_rate(a: torch.Tensor, b: torch.Tensor, n: int = 100) -> float:
-    """GFLOP/s of `n` products a @ b, now."""
-    start = time.perf_counter()
-    for _ in range(n):
-        a @ b
-    return n * 2 * a.shape[0] * a.shape[1] * b.shape[1] / (time.perf_counter() - start) / 1e9
-
-
-def timed_update(algo: Any, demos: Any, batch: Any, state: tuple[dict, int]) -> float:
-    algo.load_state_dict(copy.deepcopy(state[0]))
-    algo.iteration = state[1]
-    start = time.perf_counter()
-    algo.update(demos, batch)
-    return time.perf_counter() - start
 
 
 def main() -> None:
@@ -67,19 +38,18 @@ def main() -> None:
     if len(cases) < 2:
         parser.error("--cases takes at least two cases")
     torch.set_num_threads(1)
-    setups, flops = {}, {}
-    for case in cases:
-        setups[case], flops[case] = prepared(case)
-    a, b = torch.randn(4096, 128), torch.randn(128, 128)
+    setups = {case: SavedUpdate(case) for case in cases}
+    flops = {case: sum(flops_of(u.algo, u.batch, u.demos, u.spec.algo_config).values())
+             for case, u in setups.items()}
     times: dict[str, list[float]] = {case: [] for case in cases}
     rates: dict[str, list[float]] = {case: [] for case in cases}
     for setup in setups.values():  # one untimed update each: first-call costs out of the way
-        timed_update(*setup)
-    matmul_rate(a, b)
+        setup.timed()
+    matmul_rate()
     for _ in range(args.rounds):
         for case in cases:
-            rates[case].append(matmul_rate(a, b))
-            times[case].append(timed_update(*setups[case]))
+            rates[case].append(matmul_rate())
+            times[case].append(setups[case].timed())
     base = cases[0]
     result: dict[str, Any] = {
         "machine": machine(),

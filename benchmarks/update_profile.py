@@ -24,7 +24,6 @@ Writes ``update_profile.{json,md}``.
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import statistics
 import time
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from common import machine, sgail_batches, sgail_setup, spread
+from common import SavedUpdate, machine, spread
 from limits import flops_of, matmul_gflops
 
 import mtirl.generator.learner as learner_module
@@ -54,16 +53,11 @@ def _timed(owner: Any, name: str, acc: dict[str, float], label: str) -> None:
 
 
 def profile_suite(case: str, repeats: int) -> dict[str, Any]:
-    spec, suite, demos, algo = sgail_setup(case, 3)
     torch.set_num_threads(1)
-    for it, batch in enumerate(sgail_batches(spec, suite, algo, 3)):
-        if it < 2:  # leave the start; the third iteration's batch is the one profiled
-            algo.update(demos, batch)
-    state, start_iteration = copy.deepcopy(algo.state_dict()), algo.iteration
-
-    def fresh() -> None:
-        algo.load_state_dict(copy.deepcopy(state))
-        algo.iteration = start_iteration
+    saved_update = SavedUpdate(case)
+    spec, demos, algo, batch = (saved_update.spec, saved_update.demos, saved_update.algo,
+                                saved_update.batch)
+    fresh = saved_update.restore
 
     acc: dict[str, float] = {}
     saved = (learner_module.trpo_step, trpo_module.conjugate_gradient)
