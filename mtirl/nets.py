@@ -70,6 +70,10 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01
         unique_rows: bool = False) -> nn.Sequential:
     """in -> hidden... -> out with leaky-ReLU between layers (the S-GAIL code's choice).
 
+    The activations run in place on their linear layer's output (which no backward needs):
+    one tensor fewer per layer, and the same results bit for bit, since the backward reads the
+    sign of the output, which for a positive slope is the input's.
+
     `unique_rows` (for suites with ``SuiteSpec.finite_states``) gives a :class:`UniqueRowsMLP`:
     the same layers and parameters, evaluated once per distinct input row. A first layer with
     fewer than :data:`THIN_INPUTS` inputs is a :class:`ThinInputLinear` (the same parameters
@@ -78,7 +82,7 @@ def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01
     thin = _THIN_INPUT_GRAD.get() and in_dim < THIN_INPUTS
     layers: list[nn.Module] = [(ThinInputLinear if thin else nn.Linear)(dims[0], dims[1])]
     for i, o in zip(dims[1:-1], dims[2:], strict=True):
-        layers += [nn.LeakyReLU(slope), nn.Linear(i, o)]
+        layers += [nn.LeakyReLU(slope, inplace=True), nn.Linear(i, o)]
     return UniqueRowsMLP(*layers) if unique_rows else nn.Sequential(*layers)
 
 
