@@ -62,8 +62,12 @@ class ThinInputLinear(nn.Linear):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         weight_t = _ContiguousGrad.apply(self.weight).t().contiguous()
-        flat = x.reshape(-1, x.shape[-1])  # a 2-D input is its own view
-        return torch.addmm(self.bias, flat, weight_t).reshape(*x.shape[:-1], weight_t.shape[1])
+        if x.dim() == 2:
+            # the product itself, not a view of it: the in-place activation after it would
+            # otherwise make autograd copy the view's gradient into a zeroed buffer
+            return torch.addmm(self.bias, x, weight_t)
+        out = torch.addmm(self.bias, x.reshape(-1, x.shape[-1]), weight_t)
+        return out.reshape(*x.shape[:-1], weight_t.shape[1])
 
 
 def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, *, slope: float = 0.01,

@@ -44,3 +44,10 @@ def test_gradients_equal_out_of_place_bit_for_bit(in_dim):
         outs.append((y, flat, torch.cat([h.reshape(-1) for h in hvp])))
     for a, b in zip(*outs, strict=True):
         assert torch.equal(a, b)
+
+
+def test_a_thin_first_layer_hands_its_product_on_not_a_view():
+    # an in-place activation on a view would make autograd copy its gradient into a zeroed
+    # buffer (CopySlices) at every backward
+    net = mlp(8, (32,), 1)
+    assert net[0](torch.randn(10, 8))._base is None
