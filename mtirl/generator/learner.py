@@ -162,10 +162,12 @@ class PolicyGradientLearner:
         total = 0.0
         steps = 0
         net = self.value.net
-        # finite-state suites: the batch's distinct inputs found once, each minibatch's values
+        # the network's input rows built once (each row is made from its step alone, so a
+        # minibatch's rows of it are the rows its own build would give, to the bit); on
+        # finite-state suites the batch's distinct inputs found once, each minibatch's values
         # read from the network on those (the same loss and gradient, see UniqueRowsMLP)
-        x = self.value.inputs(obs, absorbing, ctx) if isinstance(net, UniqueRowsMLP) else None
-        groups = None if x is None else unique_row_groups(x)
+        x = self.value.inputs(obs, absorbing, ctx)
+        groups = unique_row_groups(x) if isinstance(net, UniqueRowsMLP) else None
         if groups is not None:
             first, inverse = groups
             distinct = x.index_select(0, first)
@@ -174,7 +176,7 @@ class PolicyGradientLearner:
             for start in range(0, n, mb):
                 idx = perm[start:start + mb]
                 if groups is None:
-                    pred = self.value(obs[idx], absorbing[idx], ctx[idx])
+                    pred = net(x[idx]).squeeze(-1)
                 else:
                     pred = net.plain(distinct).squeeze(-1).index_select(0, inverse[idx])
                 loss = ((pred - y[idx]) ** 2).mean()
