@@ -12,13 +12,23 @@ update's one-thread FLOP floor (``limits.py``'s count on the same batch) at the 
 rate of a [4096, 128] x [128, 128] product measured just before that update in that round, so
 that a slow spell lowers the rate and the update alike. One torch thread, as the runner's update
 uses by default. Writes ``NAME.{json,md}``.
+
+A case written ``TREE:case`` runs against the mtirl of another checkout TREE (for instance a
+``git worktree`` of an earlier commit, to time a change that is not a setting): in a worker
+process of this script with TREE first on its path, which times an update whenever it is told
+to, so that it takes its turn in every round like the others. Every case then runs in a worker
+of its own (a plain case against this checkout), so that none is timed in a different kind of
+process: ``--cases ../old:reacher2,reacher2``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -27,29 +37,83 @@ from common import SavedUpdate, machine, matmul_rate, spread
 from limits import flops_of
 
 
+def _flops(u: SavedUpdate) -> float:
+    return sum(flops_of(u.algo, u.batch, u.demos, u.spec.algo_config).values())
+
+
+def serve(case: str) -> None:
+    """The worker of a ``TREE:case``: its FLOPs on one line, then one update's seconds for every
+    line read, until the input ends."""
+    torch.set_num_threads(1)
+    u = SavedUpdate(case)
+    u.timed()  # first-call costs out of the way
+    print(json.dumps({"flops": _flops(u)}), flush=True)
+    for _ in sys.stdin:
+        print(u.timed(), flush=True)
+
+
+class Worker:
+    """A ``TREE:case`` timed in its own process (see :func:`serve`)."""
+
+    def __init__(self, tree: str, case: str) -> None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+            [str(Path(tree).resolve()), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+        self.proc = subprocess.Popen([sys.executable, __file__, "--worker", case], env=env,
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the worker for {tree}:{case} ended before it was ready")
+        self.flops = json.loads(line)["flops"]
+
+    def timed(self) -> float:
+        self.proc.stdin.write("go\n")
+        self.proc.stdin.flush()
+        return float(self.proc.stdout.readline())
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        self.proc.wait()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", required=True, help="comma-separated; the first is the baseline")
+    parser.add_argument("--worker", help=argparse.SUPPRESS)
+    parser.add_argument("--cases", help="comma-separated; the first is the baseline")
     parser.add_argument("--rounds", type=int, default=15)
     parser.add_argument("--out", type=Path, default=Path("results/bench"))
     parser.add_argument("--name", default="update_ab")
     args = parser.parse_args()
-    cases = args.cases.split(",")
+    if args.worker:
+        serve(args.worker)
+        return
+    cases = (args.cases or "").split(",")
     if len(cases) < 2:
         parser.error("--cases takes at least two cases")
     torch.set_num_threads(1)
-    setups = {case: SavedUpdate(case) for case in cases}
-    flops = {case: sum(flops_of(u.algo, u.batch, u.demos, u.spec.algo_config).values())
-             for case, u in setups.items()}
+    setups: dict[str, Any] = {}
+    flops: dict[str, float] = {}
+    in_workers = any(":" in case for case in cases)  # then every case, alike
+    for case in cases:
+        tree, sep, local = case.rpartition(":")
+        if in_workers:
+            setups[case] = Worker(tree if sep else str(Path(__file__).resolve().parents[1]), local)
+            flops[case] = setups[case].flops
+        else:
+            setups[case] = SavedUpdate(case)
+            flops[case] = _flops(setups[case])
+            setups[case].timed()  # first-call costs out of the way
     times: dict[str, list[float]] = {case: [] for case in cases}
     rates: dict[str, list[float]] = {case: [] for case in cases}
-    for setup in setups.values():  # one untimed update each: first-call costs out of the way
-        setup.timed()
     matmul_rate()
-    for _ in range(args.rounds):
-        for case in cases:
-            rates[case].append(matmul_rate())
-            times[case].append(setups[case].timed())
+    try:
+        for _ in range(args.rounds):
+            for case in cases:
+                rates[case].append(matmul_rate())
+                times[case].append(setups[case].timed())
+    finally:
+        for setup in setups.values():
+            if isinstance(setup, Worker):
+                setup.close()
     base = cases[0]
     result: dict[str, Any] = {
         "machine": machine(),
