@@ -405,6 +405,10 @@ def alternated(args: argparse.Namespace) -> None:
                   f"{cell(r['floor_ms'], '.0f')} | {cell(r['update_over_floor'], '.2f')} |")
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread at the "
            "round's matmul rate + those steps at the round's bare two-core mj_step)."]
+    if any(n.split("+")[0] == "grid2" for n in suites):
+        md += ["", "grid2's floor counts every row of the batch, while its networks evaluate each "
+               "distinct (s, c) row once (`run.unique_rows`), so its update runs under that "
+               "floor and its limit is no limit."]
     (args.out / f"{args.name}.md").write_text("\n".join(md) + "\n")
     print("\n".join(md))
 
