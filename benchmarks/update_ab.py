@@ -13,12 +13,12 @@ rate of a [4096, 128] x [128, 128] product measured just before that update in t
 that a slow spell lowers the rate and the update alike. One torch thread, as the runner's update
 uses by default. Writes ``NAME.{json,md}``.
 
-A case written ``TREE:case`` runs against the mtirl of another checkout TREE (for instance a
-``git worktree`` of an earlier commit, to time a change that is not a setting): in a worker
-process of this script with TREE first on its path, which times an update whenever it is told
-to, so that it takes its turn in every round like the others. Every case then runs in a worker
-of its own (a plain case against this checkout), so that none is timed in a different kind of
-process: ``--cases ../old:reacher2,reacher2``.
+A case written ``TREE:case`` runs against the mtirl, plugins/ and tasks/ of another checkout
+TREE (for instance a ``git worktree`` of an earlier commit, to time a change that is not a
+setting): in a worker process of this script with TREE first on its path, which times an update
+whenever it is told to, so that it takes its turn in every round like the others. Every case
+then runs in a worker of its own (a plain case against this checkout), so that none is timed in
+a different kind of process: ``--cases ../old:reacher2,reacher2``.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -56,8 +57,13 @@ class Worker:
     """A ``TREE:case`` timed in its own process (see :func:`serve`)."""
 
     def __init__(self, tree: str, case: str) -> None:
+        # TREE's mtirl, and its plugins/ and tasks/ under the names the entry points import
+        root = Path(tree).resolve()
+        self.links = tempfile.TemporaryDirectory()
+        for name, folder in (("mtirl_plugins", "plugins"), ("mtirl_tasks", "tasks")):
+            (Path(self.links.name) / name).symlink_to(root / folder, target_is_directory=True)
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-            [str(Path(tree).resolve()), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+            [str(root), self.links.name, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
         self.proc = subprocess.Popen([sys.executable, __file__, "--worker", case], env=env,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         line = self.proc.stdout.readline()
@@ -73,6 +79,7 @@ class Worker:
     def close(self) -> None:
         self.proc.stdin.close()
         self.proc.wait()
+        self.links.cleanup()
 
 
 def main() -> None:
