@@ -32,6 +32,13 @@ def spread(rates: list[float]) -> dict[str, float]:
             "repeats": len(rates)}
 
 
+def span(d: dict[str, float] | None, fmt: str = ",.0f") -> str:
+    """A :func:`spread` as ``median (min-max)`` in the format `fmt`; ``-`` for none."""
+    if not d:
+        return "-"
+    return f"{d['median']:{fmt}} ({d['min']:{fmt}}-{d['max']:{fmt}})"
+
+
 def split_variant(text: str) -> tuple[str, dict[str, str]]:
     """``name+key=value+...`` (an algorithm or suite with overrides) -> (name, overrides)."""
     name, *sets = text.split("+")

@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from common import machine, matmul_rate, sgail_iterations, split_variant, spread
+from common import machine, matmul_rate, sgail_iterations, span, split_variant, spread
 
 from mtirl import registry
 from mtirl.api import AlgorithmContext
@@ -386,9 +386,6 @@ def alternated(args: argparse.Namespace) -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=1) + "\n")
 
-    def cell(d: dict[str, float], fmt: str) -> str:
-        return f"{d['median']:{fmt}} ({d['min']:{fmt}}-{d['max']:{fmt}})"
-
     md = ["# Limits, measured in alternation", "",
           f"Command: `{command}`. {result['machine']['cpus']} CPUs. In every round each suite "
           "in turn: the float32 matmul rate ([4096, 128] x [128, 128], one thread), bare "
@@ -398,11 +395,11 @@ def alternated(args: argparse.Namespace) -> None:
           "(steps/s) | training / limit | update (ms) | floor (ms) | update / floor |",
           "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, r in result["suites"].items():
-        bare = cell(r["bare_2cores"], ",.0f") if name.split("+")[0] in MUJOCO else "-"
-        md.append(f"| {name} | {cell(r['matmul_gflops'], '.1f')} | {bare} | "
-                  f"{cell(r['training'], ',.0f')} | {cell(r['limit'], ',.0f')} | "
-                  f"{cell(r['training_over_limit'], '.0%')} | {cell(r['update_ms'], '.0f')} | "
-                  f"{cell(r['floor_ms'], '.0f')} | {cell(r['update_over_floor'], '.2f')} |")
+        bare = span(r["bare_2cores"], ",.0f") if name.split("+")[0] in MUJOCO else "-"
+        md.append(f"| {name} | {span(r['matmul_gflops'], '.1f')} | {bare} | "
+                  f"{span(r['training'], ',.0f')} | {span(r['limit'], ',.0f')} | "
+                  f"{span(r['training_over_limit'], '.0%')} | {span(r['update_ms'], '.0f')} | "
+                  f"{span(r['floor_ms'], '.0f')} | {span(r['update_over_floor'], '.2f')} |")
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread at the "
            "round's matmul rate + those steps at the round's bare two-core mj_step)."]
     if any(n.split("+")[0] == "grid2" for n in suites):
@@ -436,9 +433,6 @@ def held_back(r: dict[str, Any]) -> str:
 
 
 def write_markdown(result: dict[str, Any], path: Path) -> None:
-    def cell(d: dict[str, float] | None) -> str:
-        return "-" if not d else f"{d['median']:,.0f} ({d['min']:,.0f}-{d['max']:,.0f})"
-
     commands: dict[str, list[str]] = {}
     for name, r in result["suites"].items():
         commands.setdefault(r.get("command", result["command"]), []).append(name)
@@ -462,8 +456,8 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
         frac_c = f"{r['collection']['median'] / bare2['median']:.0%}" if bare2 else "-"
         limit = f"{r['limit']:,.0f}" if "limit" in r else "-"
         frac_l = f"{r['training']['median'] / r['limit']:.0%}" if "limit" in r else "-"
-        md.append(f"| {name} | {cell(r.get('bare_1core'))} | {cell(bare2)} | {cell(r['env'])} | "
-                  f"{cell(r['collection'])} | {cell(r['training'])} | {limit} | {frac_l} | "
+        md.append(f"| {name} | {span(r.get('bare_1core'))} | {span(bare2)} | {span(r['env'])} | "
+                  f"{span(r['collection'])} | {span(r['training'])} | {limit} | {frac_l} | "
                   f"{frac_t} | {frac_c} | {r['update_share']['median']:.0%} | {held_back(r)} |")
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread + those "
            "steps at bare two-core mj_step): what this machine could do for the same work."]
@@ -476,8 +470,8 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
                "| suite | bare mj_step from rest, 2 cores | the step's MuJoCo calls, random "
                "actions, 2 cores | suite env | env / those calls |", "|---|---:|---:|---:|---:|"]
         for name, r in moving.items():
-            md.append(f"| {name} | {cell(r['bare_2cores'])} | {cell(r['physics_2cores'])} | "
-                      f"{cell(r['env'])} | "
+            md.append(f"| {name} | {span(r['bare_2cores'])} | {span(r['physics_2cores'])} | "
+                      f"{span(r['env'])} | "
                       f"{r['env']['median'] / r['physics_2cores']['median']:.0%} |")
     md += ["", "## The update's floor (S-GAIL, one iteration at the suite's default batch)", "",
            "| suite | update FLOPs | floor at 1 thread (ms) | measured, 1 thread (ms) | "
@@ -492,7 +486,7 @@ def write_markdown(result: dict[str, Any], path: Path) -> None:
         fast_ms = f"{fast['median']:.0f}" if fast else "-"
         md.append(f"| {name} | {total / 1e9:.2f} G | {fl['1 thread']:.0f} | "
                   f"{r['update_ms_per_iteration']['median']:.0f} | {fl['2 threads']:.0f} | "
-                  f"{fast_ms} | {cell(r.get('training_update_threads_0'))} |")
+                  f"{fast_ms} | {span(r.get('training_update_threads_0'))} |")
     for name, r in result["suites"].items():
         if "update_flops" in r:
             total = sum(r["update_flops"].values())

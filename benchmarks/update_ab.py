@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from common import SavedUpdate, machine, matmul_rate, spread
+from common import SavedUpdate, machine, matmul_rate, span, spread
 from limits import flops_of
 
 
@@ -143,13 +143,10 @@ def main() -> None:
              "| GFLOP | matmul GFLOP/s before it | floor, ms | update / floor, per round |",
              "|---|---:|---:|---:|---:|---:|---:|"]
 
-    def span(x: dict[str, float], digits: int = 0) -> str:
-        return f"{x['median']:.{digits}f} ({x['min']:.{digits}f}-{x['max']:.{digits}f})"
-
     for case, r in result["cases"].items():
-        lines.append(f"| {case} | {span(r['ms'])} | {r['ratio_to_baseline']:.3f} "
-                     f"| {r['gflop']:.2f} | {span(r['matmul_gflops'], 1)} | {span(r['floor_ms'])} "
-                     f"| {span(r['over_floor'], 2)} |")
+        lines.append(f"| {case} | {span(r['ms'], '.0f')} | {r['ratio_to_baseline']:.3f} "
+                     f"| {r['gflop']:.2f} | {span(r['matmul_gflops'], '.1f')} | {span(r['floor_ms'], '.0f')} "
+                     f"| {span(r['over_floor'], '.2f')} |")
     text = "\n".join(lines) + "\n"
     (args.out / f"{args.name}.md").write_text(text)
     print(text)
