@@ -79,6 +79,7 @@ class AdversarialImitation(Algorithm):
         self.rng = torch.Generator().manual_seed(setup.seed + 104729)
         self.iteration = 0
         self._expert_steps: tuple[weakref.ref, torch.Tensor, Steps] | None = None
+        self._log_pi_generated: tuple[Steps, torch.Tensor, tuple] | None = None
 
     # -- hooks: the discriminator's form ----------------------------------------------------
     @property
@@ -191,7 +192,7 @@ class AdversarialImitation(Algorithm):
         updated discriminator, and the discriminator's metrics on expert (`e`) and generated
         steps; the log pi arguments are :meth:`disc_log_pi` of each."""
         f_g = self.f(g)
-        log_pi_g = self.learner.log_prob(g.obs, g.context, g.actions, g.absorbing)
+        log_pi_g = self._policy_log_pi(g)
         r_flat = self.pseudo_reward(f_g, g, log_pi_g)
         logit_e = self.logit(self.f(e), e, log_pi_expert)
         logit_g = self.logit(f_g, g, log_pi_generated)
@@ -229,17 +230,36 @@ class AdversarialImitation(Algorithm):
         e, g = self.expert_steps(expert, context), generated.flat()
         with torch.no_grad():
             dlogpi_e, dlogpi_g = self.disc_log_pi(e), self.disc_log_pi(g)
+        self._log_pi_generated = ((g, dlogpi_g, self._policy_state())
+                                  if type(self).disc_log_pi is AdversarialImitation.disc_log_pi
+                                  else None)
         disc_steps = self.config.generator.init_disc_steps if first_warm else self.config.disc_steps
         for _ in range(disc_steps):
             loss = self.discriminator_step(e, g, dlogpi_e, dlogpi_g)
         metrics |= self.extra_update(g)
         rewards, disc_metrics = self.generator_rewards(generated, e, g, dlogpi_e, dlogpi_g)
+        self._log_pi_generated = None
         metrics |= {"disc/loss": loss.item()} | disc_metrics | self.schedule_metrics()
         if first_warm:
             metrics |= self.warm_value(expert.with_context(context), e, generated, rewards)
         metrics |= self.learner.update(generated, rewards, valid_steps=g)
         self.iteration += 1
         return metrics
+
+    def _policy_state(self) -> tuple[tuple[int, int], ...]:
+        """Where the policy's parameters lie and how often they were written in place: equal
+        while the policy is unchanged."""
+        return tuple((p.data_ptr(), p._version) for p in self.learner.policy.parameters())
+
+    def _policy_log_pi(self, g: Steps) -> torch.Tensor:
+        """log pi(a|s,c) [B] of the generated steps `g` under the policy now: the update's
+        :meth:`disc_log_pi` of these steps where that is the policy's own (the default) and
+        the policy is unchanged since it was taken (the same numbers, without another pass);
+        otherwise a fresh pass."""
+        kept = getattr(self, "_log_pi_generated", None)
+        if kept is not None and kept[0] is g and kept[2] == self._policy_state():
+            return kept[1]
+        return self.learner.log_prob(g.obs, g.context, g.actions, g.absorbing)
 
     @torch.no_grad()
     def _expert_rewards(self, expert: Trajectories, e: Steps) -> torch.Tensor:

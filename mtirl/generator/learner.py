@@ -86,8 +86,11 @@ class PolicyGradientLearner:
                                   clip=cfg.ppo_clip, epochs=cfg.ppo_epochs,
                                   minibatch=cfg.ppo_minibatch, entropy_coef=cfg.ppo_entropy,
                                   generator=self.rng)
-        with torch.no_grad():
-            metrics["gen/entropy"] = self.policy.distribution(obs, ctx).entropy().mean().item()
+        entropy = metrics.pop("gen/entropy", None)  # TRPO's line search may have read it
+        if entropy is None:
+            with torch.no_grad():
+                entropy = self.policy.distribution(obs, ctx).entropy().mean().item()
+        metrics["gen/entropy"] = entropy
         metrics["gen/advantage_std"] = adv[acted].std().item() if acted.sum() > 1 else 0.0
         return metrics
 

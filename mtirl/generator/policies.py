@@ -27,6 +27,16 @@ class ConditionedPolicy(nn.Module):
     def log_prob(self, obs: torch.Tensor, context: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         return self.distribution(obs, context).log_prob(actions)
 
+    def distribution_and_fixed(self, obs: torch.Tensor, context: torch.Tensor
+                               ) -> tuple[Distribution, Distribution]:
+        """:meth:`distribution` twice: as a function of the parameters, and fixed (the same
+        numbers, made without a graph, as under ``torch.no_grad``), e.g. TRPO's pi_theta and
+        pi_old at the start of a step. This default runs the network twice; the built-in
+        policies make both from one pass."""
+        with torch.no_grad():
+            fixed = self.distribution(obs, context)
+        return self.distribution(obs, context), fixed
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor, context: torch.Tensor, *, deterministic: bool,
             generator: torch.Generator | None = None) -> torch.Tensor:
@@ -46,6 +56,12 @@ class CategoricalPolicy(ConditionedPolicy):
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Categorical:
         return Categorical(logits=self.logits(obs, context))
+
+    def distribution_and_fixed(self, obs, context):
+        logits = self.logits(obs, context)
+        with torch.no_grad():
+            fixed = Categorical(logits=logits.detach())
+        return Categorical(logits=logits), fixed
 
     @torch.no_grad()
     def act(self, obs, context, *, deterministic, generator=None):
@@ -70,8 +86,16 @@ class GaussianPolicy(ConditionedPolicy):
         self.log_std = nn.Parameter(torch.full((action_dim,), float(init_log_std)))
 
     def distribution(self, obs: torch.Tensor, context: torch.Tensor) -> Independent:
-        mean = forward_from(self.net, policy_input, obs, context)
+        return self._of(forward_from(self.net, policy_input, obs, context))
+
+    def _of(self, mean: torch.Tensor) -> Independent:
         return Independent(Normal(mean, self.log_std.exp().expand_as(mean)), 1)
+
+    def distribution_and_fixed(self, obs, context):
+        mean = forward_from(self.net, policy_input, obs, context)
+        with torch.no_grad():
+            fixed = self._of(mean.detach())
+        return self._of(mean), fixed
 
     @torch.no_grad()
     def act(self, obs, context, *, deterministic, generator=None):

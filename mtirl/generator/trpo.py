@@ -67,20 +67,34 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
     ``analytic``, J^T M J v through the policy's layers (:mod:`mtirl.generator.fisher`; the same
     matrix to rounding, in fewer matrix products), or ``auto`` (the default): analytic where
     the policy is one it knows (the MLP Gaussian and categorical policies), autograd otherwise.
+
+    Returns the step's metrics; for a policy whose ``log_prob`` is its distribution's they
+    include ``gen/entropy``, the mean entropy of the policy the step leaves, read off the line
+    search's last pass (the learner takes it from there instead of running the network again).
     """
     params = [p for p in policy.parameters() if p.requires_grad]
+    # a policy whose log_prob is its distribution's reads the surrogate and the KL off one
+    # forward pass (pi_theta and pi_old at the start, pi_new at each step of the line search):
+    # the numbers of separate passes, to the bit, in fewer passes
+    shared = type(policy).log_prob is ConditionedPolicy.log_prob
+    if shared:
+        dist, old_dist = policy.distribution_and_fixed(obs, context)
+    else:
+        with torch.no_grad():
+            old_dist = policy.distribution(obs, context)
     with torch.no_grad():
-        old_dist = policy.distribution(obs, context)
         old_logp = old_dist.log_prob(actions)
 
-    def surrogate() -> torch.Tensor:
-        logp = policy.log_prob(obs, context, actions)
+    def surrogate_of(logp: torch.Tensor) -> torch.Tensor:
         return (torch.exp(logp - old_logp) * advantages).mean()
+
+    def surrogate() -> torch.Tensor:
+        return surrogate_of(policy.log_prob(obs, context, actions))
 
     def mean_kl() -> torch.Tensor:
         return kl_divergence(old_dist, policy.distribution(obs, context)).mean()
 
-    loss = surrogate()
+    loss = surrogate_of(dist.log_prob(actions)) if shared else surrogate()
     g = parameters_to_vector(torch.autograd.grad(loss, params))
     if not torch.isfinite(g).all() or g.abs().max() == 0:
         return {"gen/kl": 0.0, "gen/surrogate_gain": 0.0, "gen/step_accepted": 0.0}
@@ -120,12 +134,19 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
         frac = 1.0
         for _ in range(backtrack_steps):
             vector_to_parameters(old_params + frac * full_step, params)
-            new_kl = mean_kl().item()
-            gain = surrogate().item() - base
+            if shared:
+                new = policy.distribution(obs, context)
+                new_kl = kl_divergence(old_dist, new).mean().item()
+                gain = surrogate_of(new.log_prob(actions)).item() - base
+            else:
+                new_kl = mean_kl().item()
+                gain = surrogate().item() - base
             if new_kl <= max_kl and gain > 0:
-                return {"gen/kl": new_kl, "gen/surrogate_gain": gain, "gen/step_accepted": 1.0,
-                        "gen/step_fraction": frac}
+                out = {"gen/kl": new_kl, "gen/surrogate_gain": gain, "gen/step_accepted": 1.0,
+                       "gen/step_fraction": frac}
+                return out | ({"gen/entropy": new.entropy().mean().item()} if shared else {})
             frac *= backtrack_ratio
         vector_to_parameters(old_params, params)
     return {"gen/kl": 0.0, "gen/surrogate_gain": 0.0, "gen/step_accepted": 0.0,
-            "gen/step_fraction": 0.0}
+            "gen/step_fraction": 0.0} | ({"gen/entropy": old_dist.entropy().mean().item()}
+                                         if shared else {})
