@@ -32,11 +32,13 @@ Everything is measured in this one invocation, one thing at a time. Rates are me
 Writes ``limits.json`` and ``limits.md``.
 
 With ``--rounds R`` the suites are measured in alternation instead, round after round, each
-round taking for every suite in turn the matmul rate, bare two-core mj_step, and S-GAIL's
-training over `iterations` iterations, so that a slow spell of this shared machine falls on the
-limit and on training alike. Reported per suite: training, the limit and training / limit, and
-the update against its floor, each computed within its round, median (min-max) over rounds.
-Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
+round taking for every suite in turn the matmul rate, bare two-core mj_step, the env alone
+(MuJoCo suites) and S-GAIL's training over `iterations` iterations, so that a slow spell of
+this shared machine falls on the limit and on training alike. Reported per suite: training, the
+limit and training / limit, the update against its floor and the env against bare mj_step,
+each computed within its round, median (min-max) over rounds; and for a case ``X`` measured
+beside ``X+suite.stepping=metaworld``, X's env and training over that baseline's, round by
+round. Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
 """
 
 from __future__ import annotations
@@ -353,6 +355,26 @@ def main() -> None:
     write_markdown(result, args.out / "limits.md")
 
 
+BASELINE = "+suite.stepping=metaworld"
+"""A case with this override is the same-round baseline of the case without it."""
+
+
+def pair_ratios(rows: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
+    """For each case ``X`` measured beside ``X+suite.stepping=metaworld``: its env and training
+    rates over the baseline's, round by round."""
+    out = []
+    for name, rs in rows.items():
+        if not name.endswith(BASELINE) or name[: -len(BASELINE)] not in rows:
+            continue
+        case = name[: -len(BASELINE)]
+        per = [{key: c[key] / b[key] for key in ("env", "training") if b[key]}
+               for c, b in zip(rows[case], rs)]
+        out.append({"case": case, "baseline": name}
+                   | {key: spread([p[key] for p in per]) for key in ("env", "training")
+                      if all(key in p for p in per)})
+    return out
+
+
 def alternated(args: argparse.Namespace) -> None:
     """``--rounds``: the suites in alternation, training against the limit within each round."""
     torch.set_num_threads(1)
@@ -365,10 +387,12 @@ def alternated(args: argparse.Namespace) -> None:
             mm = matmul_rate(1, 200, warm=20)
             bare2 = (bare_rate_two_cores(base, args.slots, args.bare_steps) if base in MUJOCO
                      else None)
+            env = env_rates(name)["env"] if base in MUJOCO else None
             loop = loop_rates(name, args.iterations)
             floor_s = flops[name] / (mm * 1e9)
             limit = limit_rate(loop["steps_per_iteration"], floor_s, bare2)
             rows[name].append({"matmul_gflops": mm, "bare_2cores": bare2 or 0.0,
+                               "env": env or 0.0, "env_over_bare": env / bare2 if env else 0.0,
                                "training": loop["training"], "limit": limit,
                                "training_over_limit": loop["training"] / limit,
                                "update_ms": loop["update_ms_per_iteration"],
@@ -376,13 +400,14 @@ def alternated(args: argparse.Namespace) -> None:
                                "update_over_floor": loop["update_ms_per_iteration"] / 1000 / floor_s})
             print(f"round {round_ + 1}/{args.rounds} {name}: training {loop['training']:,.0f}/s, "
                   f"{rows[name][-1]['training_over_limit']:.0%} of the limit, update "
-                  f"{rows[name][-1]['update_over_floor']:.2f}x its floor", flush=True)
+                  f"{rows[name][-1]['update_over_floor']:.2f}x its floor"
+                  + (f", env {env / bare2:.0%} of bare mj_step" if env else ""), flush=True)
     command = (f"python benchmarks/limits.py --suites {args.suites} --rounds {args.rounds} "
                f"--iterations {args.iterations}")
     result = {"machine": machine(), "command": command, "update_gflop": {
         k: v / 1e9 for k, v in flops.items()}, "suites": {
         name: {key: spread([r[key] for r in rs]) for key in rs[0]} | {"rounds": rs}
-        for name, rs in rows.items()}}
+        for name, rs in rows.items()}, "pairs": pair_ratios(rows)}
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / f"{args.name}.json").write_text(json.dumps(result, indent=1) + "\n")
 
@@ -402,6 +427,19 @@ def alternated(args: argparse.Namespace) -> None:
                   f"{span(r['floor_ms'], '.0f')} | {span(r['update_over_floor'], '.2f')} |")
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread at the "
            "round's matmul rate + those steps at the round's bare two-core mj_step)."]
+    if any(name.split("+")[0] in MUJOCO for name in suites):
+        md += ["", "env: the suite env alone under random actions (one episode of every slot, "
+               "without its reset), against the same round's bare two-core mj_step.", "",
+               "| suite | env (steps/s) | env / bare mj_step |", "|---|---:|---:|"]
+        md += [f"| {name} | {span(r['env'], ',.0f')} | {span(r['env_over_bare'], '.0%')} |"
+               for name, r in result["suites"].items() if name.split("+")[0] in MUJOCO]
+    if result["pairs"]:
+        md += ["", "Against a baseline case in the same round (a case and the same case with "
+               "`suite.stepping=metaworld`, Meta-World's own environments): the ratio of the "
+               "two within each round, median (min-max) over rounds.", "",
+               "| case | baseline | env, ratio | training, ratio |", "|---|---|---:|---:|"]
+        md += [f"| {p['case']} | {p['baseline']} | {span(p['env'], '.2f')}x | "
+               f"{span(p['training'], '.2f')}x |" for p in result["pairs"]]
     if any(n.split("+")[0] == "grid2" for n in suites):
         md += ["", "grid2's floor counts every row of the batch, while its networks evaluate each "
                "distinct (s, c) row once (`run.unique_rows`), so its update runs under that "
