@@ -58,11 +58,15 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
     discrete = isinstance(env.single_action_space, gym.spaces.Discrete)
     out = Trajectories.zeros(horizon, n, d, None if discrete else
                              int(np.prod(env.single_action_space.shape)), context.shape[1])
-    obs_buf, act_buf, valid, absorbing = out.obs, out.actions, out.valid, out.absorbing
-    done, reward, success, length = out.done, out.reward, out.success, out.length
-    state = torch.full((n,), _RUNNING)
-    terminated = torch.zeros(n, dtype=torch.bool)
-    cur = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    # the bookkeeping runs on numpy views of the output's tensors (the same memory): a numpy
+    # operation on a few hundred slots costs a fraction of a torch call's fixed cost
+    obs_buf, act_buf, valid, absorbing = (x.numpy() for x in (out.obs, out.actions, out.valid,
+                                                              out.absorbing))
+    done, reward, success, length = (x.numpy() for x in (out.done, out.reward, out.success,
+                                                         out.length))
+    state = np.full(n, _RUNNING)
+    terminated = np.zeros(n, dtype=bool)
+    cur = np.asarray(obs, dtype=np.float32)
     if positions is not None and "position" not in info:
         positions = None
     if positions is not None:
@@ -74,29 +78,29 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
         absb = state == _ABSORBING
         acting = running | row
         # (a slot the environment truncated keeps the real next state written below)
-        obs_buf[t] = torch.where(acting.unsqueeze(-1), cur, obs_buf[t])
+        obs_buf[t] = np.where(acting[:, None], cur, obs_buf[t])
         absorbing[t] = absb
         valid[t] = acting | absb
-        actions = policy.act(cur, context, deterministic=deterministic, generator=generator)
-        keep = acting.view(-1, *([1] * (actions.dim() - 1)))
-        act_buf[t] = torch.where(keep, actions, torch.zeros_like(actions))
+        actions = policy.act(torch.as_tensor(cur), context, deterministic=deterministic,
+                             generator=generator)
+        env_actions = actions.numpy()
+        keep = acting.reshape(-1, *([1] * (env_actions.ndim - 1)))
+        act_buf[t] = np.where(keep, env_actions, np.zeros_like(env_actions))
         done[t] = row
         state[row] = _FINISHED
         if not running.any():
             continue
-        env_actions = actions.numpy()
         nxt, r, term, trunc, info = env.step(env_actions)
         _check_env_output(env, nxt, info, "step", r, term, trunc)
         if positions is not None:
             positions.append(np.asarray(info["position"]).copy())
-        term = torch.as_tensor(np.asarray(term)) & running
-        trunc = torch.as_tensor(np.asarray(trunc)) & running
+        term = np.asarray(term, dtype=bool) & running
+        trunc = np.asarray(trunc, dtype=bool) & running
         terminated |= term
-        reward[t] = torch.where(running, torch.as_tensor(np.asarray(r, dtype=np.float32)), 0.0)
-        length += running.to(torch.int64)
-        success |= torch.as_tensor(np.asarray(info["success"], dtype=bool)) & running
-        nxt_t = torch.as_tensor(np.asarray(nxt, dtype=np.float32))
-        cur = torch.where(running.unsqueeze(-1), nxt_t, cur)
+        reward[t] = np.where(running, np.asarray(r, dtype=np.float32), np.float32(0.0))
+        length += running
+        success |= np.asarray(info["success"], dtype=bool) & running
+        cur = np.where(running[:, None], np.asarray(nxt, dtype=np.float32), cur)
         if terminal == "none":
             done[t] |= term
             state[term] = _FINISHED
@@ -112,8 +116,8 @@ def collect(env: gym.vector.VectorEnv, policy: Policy, context: torch.Tensor, *,
 
     done[horizon - 1] |= state == _ROW_DUE  # goal reached on the last step: no room for the row
     running = state == _RUNNING
-    obs_buf[horizon] = torch.where(running.unsqueeze(-1), cur, obs_buf[horizon])
+    obs_buf[horizon] = np.where(running[:, None], cur, obs_buf[horizon])
     absorbing[horizon] = state == _ABSORBING
     if ends is not None:
-        ends["final_obs"], ends["terminated"] = cur.clone(), terminated
+        ends["final_obs"], ends["terminated"] = torch.from_numpy(cur.copy()), torch.from_numpy(terminated)
     return dataclasses.replace(out, task=task, context=context.to(torch.float32))

@@ -75,3 +75,34 @@ def test_flat_gives_each_step_its_transition_in_every_terminal_mode():
         assert torch.equal(s.next_absorbing, b.absorbing[t + 1, i])
         slot0 = i == 0
         assert bool(s.done[slot0][-1]) == last_done
+
+
+class Remembers(Fixed):
+    """A policy that keeps every observation batch it was handed."""
+
+    def __init__(self, action):
+        super().__init__(action)
+        self.seen = []
+
+    def act(self, obs, context, *, deterministic, generator=None):
+        self.seen.append(obs)
+        return super().act(obs, context, deterministic=deterministic, generator=generator)
+
+
+def test_the_batch_has_its_dtypes_and_what_the_policy_saw_stays_as_it_saw_it():
+    env = GridVectorEnv(np.zeros(2), 5)
+    policy = Remembers(2)
+    ends = {}
+    b = collect(env, policy, torch.eye(2)[[0, 0]], horizon=5, terminal="absorbing",
+                deterministic=True, generator=None, ends=ends,
+                options={"start_cells": np.array([(2, 0), (3, 3)])})
+    assert (b.obs.dtype, b.actions.dtype, b.reward.dtype, b.length.dtype) == (
+        torch.float32, torch.int64, torch.float32, torch.int64)
+    assert {x.dtype for x in (b.valid, b.absorbing, b.done, b.success)} == {torch.bool}
+    assert ends["terminated"].dtype == torch.bool and ends["terminated"].tolist() == [True, False]
+    # each batch the policy was handed is the observation of its step, not a buffer that the
+    # later steps overwrote
+    for t, seen in enumerate(policy.seen):
+        running = b.acted[t]
+        assert torch.equal(seen[running], b.obs[t][running])
+    assert not torch.equal(policy.seen[0][1], policy.seen[-1][1])
