@@ -256,7 +256,7 @@ class AdversarialImitation(Algorithm):
         :meth:`disc_log_pi` of these steps where that is the policy's own (the default) and
         the policy is unchanged since it was taken (the same numbers, without another pass);
         otherwise a fresh pass."""
-        kept = getattr(self, "_log_pi_generated", None)
+        kept = self._log_pi_generated
         if kept is not None and kept[0] is g and kept[2] == self._policy_state():
             return kept[1]
         return self.learner.log_prob(g.obs, g.context, g.actions, g.absorbing)

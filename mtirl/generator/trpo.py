@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
-from torch.distributions import kl_divergence
+from torch.distributions import Distribution, kl_divergence
 from torch.nn.utils import parameters_to_vector, vector_to_parameters
 
 from mtirl.generator.fisher import AnalyticFisher, UnsupportedPolicy
@@ -80,21 +80,22 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
     if shared:
         dist, old_dist = policy.distribution_and_fixed(obs, context)
     else:
+        dist = None
         with torch.no_grad():
             old_dist = policy.distribution(obs, context)
     with torch.no_grad():
         old_logp = old_dist.log_prob(actions)
 
-    def surrogate_of(logp: torch.Tensor) -> torch.Tensor:
+    def surrogate(dist: Distribution | None) -> torch.Tensor:
+        """L(theta) with log pi_theta(a|s,c) read off `dist` (the policy's distribution now)
+        where the policy's log_prob is its distribution's, else from its own log_prob."""
+        logp = dist.log_prob(actions) if shared else policy.log_prob(obs, context, actions)
         return (torch.exp(logp - old_logp) * advantages).mean()
-
-    def surrogate() -> torch.Tensor:
-        return surrogate_of(policy.log_prob(obs, context, actions))
 
     def mean_kl() -> torch.Tensor:
         return kl_divergence(old_dist, policy.distribution(obs, context)).mean()
 
-    loss = surrogate_of(dist.log_prob(actions)) if shared else surrogate()
+    loss = surrogate(dist)
     g = parameters_to_vector(torch.autograd.grad(loss, params))
     if not torch.isfinite(g).all() or g.abs().max() == 0:
         return {"gen/kl": 0.0, "gen/surrogate_gain": 0.0, "gen/step_accepted": 0.0}
@@ -134,13 +135,9 @@ def trpo_step(policy: ConditionedPolicy, obs: torch.Tensor, context: torch.Tenso
         frac = 1.0
         for _ in range(backtrack_steps):
             vector_to_parameters(old_params + frac * full_step, params)
-            if shared:
-                new = policy.distribution(obs, context)
-                new_kl = kl_divergence(old_dist, new).mean().item()
-                gain = surrogate_of(new.log_prob(actions)).item() - base
-            else:
-                new_kl = mean_kl().item()
-                gain = surrogate().item() - base
+            new = policy.distribution(obs, context)
+            new_kl = kl_divergence(old_dist, new).mean().item()
+            gain = surrogate(new).item() - base
             if new_kl <= max_kl and gain > 0:
                 out = {"gen/kl": new_kl, "gen/surrogate_gain": gain, "gen/step_accepted": 1.0,
                        "gen/step_fraction": frac}
