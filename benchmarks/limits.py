@@ -38,7 +38,11 @@ this shared machine falls on the limit and on training alike. Reported per suite
 limit and training / limit, the update against its floor and the env against bare mj_step,
 each computed within its round, median (min-max) over rounds; and for a case ``X`` measured
 beside ``X+suite.stepping=metaworld``, X's env and training over that baseline's, round by
-round. Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
+round. For a batched Meta-World case each round also steps the Meta-World calls' own physics
+(``sawyer_physics_rate`` in two processes) and gives the bound of :func:`bound_rate`: training
+with the update at its floor and collection costing only that physics, and that bound over the
+baseline's training, the most any collection could win over Meta-World's own environments.
+Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
 """
 
 from __future__ import annotations
@@ -286,6 +290,10 @@ def main() -> None:
                         help="measure the suites in alternation, this many rounds")
     parser.add_argument("--name", default="limits_alternated",
                         help="the alternated measurement's file name")
+    parser.add_argument("--physics-slots", type=int, default=4,
+                        help="--rounds: Meta-World envs per task (in each of two processes) "
+                             "stepped for the calls' own physics and the bound; 0 skips it")
+    parser.add_argument("--physics-steps", type=int, default=200)
     args = parser.parse_args()
     if args.rounds:
         alternated(args)
@@ -361,18 +369,31 @@ BASELINE = "+suite.stepping=metaworld"
 
 def pair_ratios(rows: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
     """For each case ``X`` measured beside ``X+suite.stepping=metaworld``: its env and training
-    rates over the baseline's, round by round."""
+    rates over the baseline's, round by round; and where the rounds have it, the case's
+    ``bound`` (:func:`bound_rate`) over the baseline's training: the most any collection could
+    give over Meta-World's own environments with this update."""
     out = []
     for name, rs in rows.items():
         if not name.endswith(BASELINE) or name[: -len(BASELINE)] not in rows:
             continue
         case = name[: -len(BASELINE)]
-        per = [{key: c[key] / b[key] for key in ("env", "training") if b[key]}
+        per = [{key: c[key] / b[src] for key, src in
+                (("env", "env"), ("training", "training"), ("bound", "training"))
+                if c.get(key) and b.get(src)}
                for c, b in zip(rows[case], rs)]
         out.append({"case": case, "baseline": name}
-                   | {key: spread([p[key] for p in per]) for key in ("env", "training")
+                   | {key: spread([p[key] for p in per]) for key in ("env", "training", "bound")
                       if all(key in p for p in per)})
     return out
+
+
+def bound_rate(steps_per_iteration: float, floor_s: float, physics_2cores: float) -> float:
+    """The most env steps per second an iteration of `steps_per_iteration` steps could run at:
+    the update at its one-thread FLOP floor (`floor_s`) and collection at the pace of its MuJoCo
+    calls alone on both cores (`physics_2cores`, :func:`sawyer_physics_rate` in two processes:
+    no observation, no reward, no policy, no reset, no thread hand-offs). Every term left out
+    only adds time, so no implementation of this update and these physics trains faster."""
+    return steps_per_iteration / (floor_s + steps_per_iteration / physics_2cores)
 
 
 def alternated(args: argparse.Namespace) -> None:
@@ -387,21 +408,31 @@ def alternated(args: argparse.Namespace) -> None:
             mm = matmul_rate(1, 200, warm=20)
             bare2 = (bare_rate_two_cores(base, args.slots, args.bare_steps) if base in MUJOCO
                      else None)
+            # the Meta-World calls' own physics, once a round for the batched case (its
+            # baseline steps the same physics)
+            physics = (bare_rate_two_cores(base, args.physics_slots, args.physics_steps, "moving")
+                       if base.startswith("mw-") and name == base and args.physics_slots > 0
+                       else None)
             env = env_rates(name)["env"] if base in MUJOCO else None
             loop = loop_rates(name, args.iterations)
             floor_s = flops[name] / (mm * 1e9)
             limit = limit_rate(loop["steps_per_iteration"], floor_s, bare2)
-            rows[name].append({"matmul_gflops": mm, "bare_2cores": bare2 or 0.0,
-                               "env": env or 0.0, "env_over_bare": env / bare2 if env else 0.0,
-                               "training": loop["training"], "limit": limit,
-                               "training_over_limit": loop["training"] / limit,
-                               "update_ms": loop["update_ms_per_iteration"],
-                               "floor_ms": 1000 * floor_s,
-                               "update_over_floor": loop["update_ms_per_iteration"] / 1000 / floor_s})
+            row = {"matmul_gflops": mm, "bare_2cores": bare2 or 0.0,
+                   "env": env or 0.0, "env_over_bare": env / bare2 if env else 0.0,
+                   "training": loop["training"], "limit": limit,
+                   "training_over_limit": loop["training"] / limit,
+                   "update_ms": loop["update_ms_per_iteration"],
+                   "floor_ms": 1000 * floor_s,
+                   "update_over_floor": loop["update_ms_per_iteration"] / 1000 / floor_s}
+            if physics:
+                row |= {"physics_2cores": physics, "env_over_physics": env / physics,
+                        "bound": bound_rate(loop["steps_per_iteration"], floor_s, physics)}
+            rows[name].append(row)
             print(f"round {round_ + 1}/{args.rounds} {name}: training {loop['training']:,.0f}/s, "
                   f"{rows[name][-1]['training_over_limit']:.0%} of the limit, update "
                   f"{rows[name][-1]['update_over_floor']:.2f}x its floor"
-                  + (f", env {env / bare2:.0%} of bare mj_step" if env else ""), flush=True)
+                  + (f", env {env / bare2:.0%} of bare mj_step" if env else "")
+                  + (f", bound {row['bound']:,.0f}/s" if physics else ""), flush=True)
     command = (f"python benchmarks/limits.py --suites {args.suites} --rounds {args.rounds} "
                f"--iterations {args.iterations}")
     result = {"machine": machine(), "command": command, "update_gflop": {
@@ -433,13 +464,33 @@ def alternated(args: argparse.Namespace) -> None:
                "| suite | env (steps/s) | env / bare mj_step |", "|---|---:|---:|"]
         md += [f"| {name} | {span(r['env'], ',.0f')} | {span(r['env_over_bare'], '.0%')} |"
                for name, r in result["suites"].items() if name.split("+")[0] in MUJOCO]
+    physical = {name: r for name, r in result["suites"].items() if "bound" in r}
+    if physical:
+        md += ["", "The Meta-World calls' own physics: the MuJoCo calls alone that the suite's "
+               "step makes (mocap and gripper set from a random action, `mj_step` of the frame "
+               "skip, then the `mj_forward` that Meta-World's step ends with, whose solve also "
+               "leaves the next step's warm start, so a faithful env cannot drop it), in two "
+               "processes from the suite's own starts, in the same round. bound = steps per "
+               "iteration / (the update's floor + those steps at that physics' pace): what "
+               "training would reach with the update at its floor and collection costing "
+               "nothing but its physics (no observation, reward, policy or reset).", "",
+               "| suite | the calls' physics, 2 cores | env / that physics | training | bound "
+               "| training / bound |", "|---|---:|---:|---:|---:|---:|"]
+        md += [f"| {name} | {span(r['physics_2cores'], ',.0f')} | "
+               f"{span(r['env_over_physics'], '.0%')} | {span(r['training'], ',.0f')} | "
+               f"{span(r['bound'], ',.0f')} | "
+               f"{statistics.median(x['training'] / x['bound'] for x in r['rounds']):.0%} |"
+               for name, r in physical.items()]
     if result["pairs"]:
         md += ["", "Against a baseline case in the same round (a case and the same case with "
                "`suite.stepping=metaworld`, Meta-World's own environments): the ratio of the "
                "two within each round, median (min-max) over rounds.", "",
-               "| case | baseline | env, ratio | training, ratio |", "|---|---|---:|---:|"]
+               "| case | baseline | env, ratio | training, ratio | bound / baseline's "
+               "training |", "|---|---|---:|---:|---:|"]
         md += [f"| {p['case']} | {p['baseline']} | {span(p['env'], '.2f')}x | "
-               f"{span(p['training'], '.2f')}x |" for p in result["pairs"]]
+               f"{span(p['training'], '.2f')}x | "
+               + (f"{span(p['bound'], '.2f')}x |" if "bound" in p else "- |")
+               for p in result["pairs"]]
     if any(n.split("+")[0] == "grid2" for n in suites):
         md += ["", "grid2's floor counts every row of the batch, while its networks evaluate each "
                "distinct (s, c) row once (`run.unique_rows`), so its update runs under that "
