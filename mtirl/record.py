@@ -379,6 +379,7 @@ class Recorder:
         self._iteration = 0
         self._started = False
         self._value_note = False
+        self._painters: dict[tuple[int, ...], ValuePainter] = {}
         self.rec.send_recording_name(run_name)
         self.rec.log("run", rr.TextDocument(run_name), static=True)
         if has_values:
@@ -497,8 +498,11 @@ class Recorder:
         grids = {name: v.reshape(mask.shape) for name, v in values.items()}
         lo = min(float(g[mask].min()) for g in grids.values())
         hi = max(float(g[mask].max()) for g in grids.values())
+        paint = self._painters.get(mask.shape)
+        if paint is None:
+            paint = self._painters[mask.shape] = ValuePainter(mask.shape)
         for name, grid in grids.items():
-            self.rec.log(f"value/{name}", rr.Image(value_image(
+            self.rec.log(f"value/{name}", rr.Image(paint(
                 grid, mask, lo, hi, f"V(s, c={name}), iteration {self._iteration}")))
         if not self._value_note:
             self._value_note = True
@@ -507,7 +511,7 @@ class Recorder:
             mean = np.mean(list(grids.values()), axis=0)
             spread = max(float(np.abs(g - mean)[mask].max()) for g in grids.values()) or 1.0
             for name, grid in grids.items():
-                self.rec.log(f"value_difference/{name}", rr.Image(value_image(
+                self.rec.log(f"value_difference/{name}", rr.Image(paint(
                     grid - mean, mask, -spread, spread,
                     f"V(s, c={name}) - mean over tasks, iteration {self._iteration}",
                     cmap="RdBu_r")))
@@ -577,25 +581,49 @@ def _plotting() -> tuple[Any, Any, Any]:
     return matplotlib, FigureCanvasAgg, Figure
 
 
+class ValuePainter:
+    """Draws value maps of one lattice shape (see :func:`value_image`) on one matplotlib figure
+    built once: each image only sets the figure's data, colours, range and title and draws it,
+    the same pixels a fresh figure gives (tests/unit/test_record.py) for about half its time
+    (building the axes and the colour bar is the other half)."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        matplotlib, FigureCanvasAgg, Figure = _plotting()
+        self._colormaps = matplotlib.colormaps
+        h, w = shape
+        self.shape = (h, w)
+        fig = Figure(figsize=(3.6 * max(w / h, 0.6) + 0.9, 3.6), dpi=100)
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.04, 0.04, 0.72, 0.84))
+        self._image = ax.imshow(np.ma.masked_all((h, w)), cmap=self._colours("viridis"),
+                                vmin=0.0, vmax=1.0, interpolation="nearest")
+        ax.set_xticks([])
+        ax.set_yticks([])
+        self._title = ax.set_title("", fontsize=9)
+        fig.colorbar(self._image, cax=fig.add_axes((0.8, 0.08, 0.04, 0.76)))
+        self._fig = fig
+
+    def _colours(self, cmap: str) -> Any:
+        return self._colormaps[cmap].with_extremes(bad=(0.55, 0.55, 0.58))
+
+    def __call__(self, grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str,
+                 cmap: str = "viridis") -> np.ndarray:
+        if mask.shape != self.shape:
+            raise ValueError(f"a painter for {self.shape} maps was given a {mask.shape} one")
+        self._image.set_cmap(self._colours(cmap))
+        self._image.set_data(np.ma.masked_where(~mask, grid))
+        self._image.set_clim(lo, hi if hi > lo else lo + 1e-6)
+        self._title.set_text(title)
+        self._fig.canvas.draw()
+        return np.asarray(self._fig.canvas.buffer_rgba())[..., :3].copy()
+
+
 def value_image(grid: np.ndarray, mask: np.ndarray, lo: float, hi: float, title: str,
                 cmap: str = "viridis") -> np.ndarray:
     """uint8 RGB [H, W, 3]: `grid` [h, w] in `cmap` on [lo, hi], masked cells grey, with a
-    labelled colour bar and `title` (drawn by matplotlib, off screen)."""
-    matplotlib, FigureCanvasAgg, Figure = _plotting()
-
-    h, w = mask.shape
-    fig = Figure(figsize=(3.6 * max(w / h, 0.6) + 0.9, 3.6), dpi=100)
-    FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.04, 0.04, 0.72, 0.84))
-    colours = matplotlib.colormaps[cmap].with_extremes(bad=(0.55, 0.55, 0.58))
-    im = ax.imshow(np.ma.masked_where(~mask, grid), cmap=colours, vmin=lo,
-                   vmax=hi if hi > lo else lo + 1e-6, interpolation="nearest")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.set_title(title, fontsize=9)
-    fig.colorbar(im, cax=fig.add_axes((0.8, 0.08, 0.04, 0.76)))
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    labelled colour bar and `title` (drawn by matplotlib, off screen), on a figure of its own
+    (a recording keeps one :class:`ValuePainter` per shape instead)."""
+    return ValuePainter(mask.shape)(grid, mask, lo, hi, title, cmap)
 
 
 @dataclass(frozen=True)
