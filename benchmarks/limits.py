@@ -178,30 +178,35 @@ def _setup(case: str, iterations: int, overrides: dict[str, str] | None = None):
     return spec, suite
 
 
-def env_rates(suite_name: str) -> dict[str, float]:
-    """The suite env's steps per second under random actions: ``env`` over the steps alone,
-    ``env_with_reset`` with the reset that starts them timed too (as collection pays it)."""
+def env_rates(suite_name: str, episodes: int = 1) -> dict[str, float]:
+    """The suite env's steps per second under random actions over `episodes` episodes of every
+    slot (each from its own reset): ``env`` over the steps alone, ``env_with_reset`` with the
+    resets that start them timed too (as collection pays it)."""
     spec, suite = _setup(suite_name, 1)
     env = suite.make_env(spec.run.envs_per_task, seed=0)
     rng = np.random.default_rng(0)
     discrete = suite.spec.discrete
+    taken, stepping, total = 0, 0.0, 0.0
     try:
-        reset_start = time.perf_counter()
-        env.reset(seed=1)
-        running = np.ones(env.num_envs, dtype=bool)
-        taken, start = 0, time.perf_counter()
-        for _ in range(suite.spec.horizon):
-            if discrete:
-                a = rng.integers(0, suite.spec.action_dim, env.num_envs)
-            else:
-                a = rng.uniform(-1, 1, (env.num_envs, suite.spec.action_dim)).astype(np.float32)
-            _, _, term, trunc, _ = env.step(a)
-            taken += int(running.sum())
-            running &= ~(np.asarray(term) | np.asarray(trunc))
-            if not running.any():
-                break
-        end = time.perf_counter()
-        return {"env": taken / (end - start), "env_with_reset": taken / (end - reset_start)}
+        for episode in range(episodes):
+            reset_start = time.perf_counter()
+            env.reset(seed=1 + episode * env.num_envs)
+            running = np.ones(env.num_envs, dtype=bool)
+            start = time.perf_counter()
+            for _ in range(suite.spec.horizon):
+                if discrete:
+                    a = rng.integers(0, suite.spec.action_dim, env.num_envs)
+                else:
+                    a = rng.uniform(-1, 1, (env.num_envs, suite.spec.action_dim)).astype(np.float32)
+                _, _, term, trunc, _ = env.step(a)
+                taken += int(running.sum())
+                running &= ~(np.asarray(term) | np.asarray(trunc))
+                if not running.any():
+                    break
+            end = time.perf_counter()
+            stepping += end - start
+            total += end - reset_start
+        return {"env": taken / stepping, "env_with_reset": taken / total}
     finally:
         env.close()
 
@@ -294,6 +299,8 @@ def main() -> None:
                         help="--rounds: Meta-World envs per task (in each of two processes) "
                              "stepped for the calls' own physics and the bound; 0 skips it")
     parser.add_argument("--physics-steps", type=int, default=200)
+    parser.add_argument("--env-episodes", type=int, default=1,
+                        help="--rounds: episodes of every slot in each round's env measurement")
     args = parser.parse_args()
     if args.rounds:
         alternated(args)
@@ -413,7 +420,7 @@ def alternated(args: argparse.Namespace) -> None:
             physics = (bare_rate_two_cores(base, args.physics_slots, args.physics_steps, "moving")
                        if base.startswith("mw-") and name == base and args.physics_slots > 0
                        else None)
-            env = env_rates(name)["env"] if base in MUJOCO else None
+            env = env_rates(name, args.env_episodes)["env"] if base in MUJOCO else None
             loop = loop_rates(name, args.iterations)
             floor_s = flops[name] / (mm * 1e9)
             limit = limit_rate(loop["steps_per_iteration"], floor_s, bare2)
@@ -434,7 +441,8 @@ def alternated(args: argparse.Namespace) -> None:
                   + (f", env {env / bare2:.0%} of bare mj_step" if env else "")
                   + (f", bound {row['bound']:,.0f}/s" if physics else ""), flush=True)
     command = (f"python benchmarks/limits.py --suites {args.suites} --rounds {args.rounds} "
-               f"--iterations {args.iterations}")
+               f"--iterations {args.iterations}"
+               + (f" --env-episodes {args.env_episodes}" if args.env_episodes != 1 else ""))
     result = {"machine": machine(), "command": command, "update_gflop": {
         k: v / 1e9 for k, v in flops.items()}, "suites": {
         name: {key: spread([r[key] for r in rs]) for key in rs[0]} | {"rounds": rs}
@@ -459,8 +467,10 @@ def alternated(args: argparse.Namespace) -> None:
     md += ["", "limit = steps per iteration / (the update's FLOP floor on one thread at the "
            "round's matmul rate + those steps at the round's bare two-core mj_step)."]
     if any(name.split("+")[0] in MUJOCO for name in suites):
-        md += ["", "env: the suite env alone under random actions (one episode of every slot, "
-               "without its reset), against the same round's bare two-core mj_step.", "",
+        episodes = ("one episode" if args.env_episodes == 1 else
+                    f"{args.env_episodes} episodes, each from its own reset,")
+        md += ["", f"env: the suite env alone under random actions ({episodes} of every slot, "
+               "the resets not timed), against the same round's bare two-core mj_step.", "",
                "| suite | env (steps/s) | env / bare mj_step |", "|---|---:|---:|"]
         md += [f"| {name} | {span(r['env'], ',.0f')} | {span(r['env_over_bare'], '.0%')} |"
                for name, r in result["suites"].items() if name.split("+")[0] in MUJOCO]
