@@ -524,6 +524,7 @@ class Recorder:
         finish within :data:`FLUSH_TIMEOUT` seconds, which is what it does when its file cannot
         be written (a file-size limit, a quota: it reports no error, it waits for ever)."""
         self.start()
+        self._painters.clear()  # their figures are not drawn on again
         try:
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
         except Exception as exc:
