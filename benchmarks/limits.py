@@ -39,8 +39,10 @@ limit and training / limit, the update against its floor and the env against bar
 each computed within its round, median (min-max) over rounds; and for a case ``X`` measured
 beside ``X+suite.stepping=metaworld``, X's env and training over that baseline's, round by
 round. For a batched Meta-World case each round also steps the Meta-World calls' own physics
-(``sawyer_physics_rate`` in two processes) and gives the bound of :func:`bound_rate`: training
-with the update at its floor and collection costing only that physics, and that bound over the
+(``sawyer_physics_rate`` in two processes) and gives the bound: :func:`limit_rate` with that
+physics' rate in place of bare mj_step's, training with the update at its floor and collection
+costing only those MuJoCo calls (no observation, reward, policy, reset or thread hand-off, each
+of which only adds time, so nothing trains faster with this update), and that bound over the
 baseline's training, the most any collection could win over Meta-World's own environments.
 Writes ``NAME.{json,md}`` (``--name``, default ``limits_alternated``).
 """
@@ -377,8 +379,9 @@ BASELINE = "+suite.stepping=metaworld"
 def pair_ratios(rows: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
     """For each case ``X`` measured beside ``X+suite.stepping=metaworld``: its env and training
     rates over the baseline's, round by round; and where the rounds have it, the case's
-    ``bound`` (:func:`bound_rate`) over the baseline's training: the most any collection could
-    give over Meta-World's own environments with this update."""
+    ``bound`` (the limit at the Meta-World calls' own physics, see the module docstring) over
+    the baseline's training: the most any collection could give over Meta-World's own
+    environments with this update."""
     out = []
     for name, rs in rows.items():
         if not name.endswith(BASELINE) or name[: -len(BASELINE)] not in rows:
@@ -392,15 +395,6 @@ def pair_ratios(rows: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]
                    | {key: spread([p[key] for p in per]) for key in ("env", "training", "bound")
                       if all(key in p for p in per)})
     return out
-
-
-def bound_rate(steps_per_iteration: float, floor_s: float, physics_2cores: float) -> float:
-    """The most env steps per second an iteration of `steps_per_iteration` steps could run at:
-    the update at its one-thread FLOP floor (`floor_s`) and collection at the pace of its MuJoCo
-    calls alone on both cores (`physics_2cores`, :func:`sawyer_physics_rate` in two processes:
-    no observation, no reward, no policy, no reset, no thread hand-offs). Every term left out
-    only adds time, so no implementation of this update and these physics trains faster."""
-    return steps_per_iteration / (floor_s + steps_per_iteration / physics_2cores)
 
 
 def alternated(args: argparse.Namespace) -> None:
@@ -433,7 +427,7 @@ def alternated(args: argparse.Namespace) -> None:
                    "update_over_floor": loop["update_ms_per_iteration"] / 1000 / floor_s}
             if physics:
                 row |= {"physics_2cores": physics, "env_over_physics": env / physics,
-                        "bound": bound_rate(loop["steps_per_iteration"], floor_s, physics)}
+                        "bound": limit_rate(loop["steps_per_iteration"], floor_s, physics)}
             rows[name].append(row)
             print(f"round {round_ + 1}/{args.rounds} {name}: training {loop['training']:,.0f}/s, "
                   f"{rows[name][-1]['training_over_limit']:.0%} of the limit, update "

@@ -48,8 +48,9 @@ def test_a_pair_without_a_bound_reports_none():
 
 
 def test_the_bound_adds_the_floor_to_the_physics_time():
+    # the bound is the limit's formula at the Meta-World calls' own physics rate
     # 1,000 steps: 0.25 s of physics at 4,000/s plus a 0.25 s floor is 0.5 s, 2,000 steps/s
-    assert limits.bound_rate(1000, 0.25, 4000.0) == pytest.approx(2000.0)
+    assert limits.limit_rate(1000, 0.25, 4000.0) == pytest.approx(2000.0)
     # never above the physics alone, nor above the update alone
-    assert limits.bound_rate(1000, 0.25, 4000.0) < 4000.0
-    assert limits.bound_rate(1000, 0.25, 4000.0) < 1000 / 0.25
+    assert limits.limit_rate(1000, 0.25, 4000.0) < 4000.0
+    assert limits.limit_rate(1000, 0.25, 4000.0) < 1000 / 0.25
