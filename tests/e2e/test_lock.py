@@ -16,7 +16,9 @@ from mtirl.runner import execute, resolve
 
 SHORT = {"run.envs_per_task": "4", "run.eval_trials": "4", "run.eval_every": "5",
          "run.eval_all_starts": "false", "run.checkpoint_every": "5"}
-LONG_ITERS = 40  # the first run (about 15 s) must outlast the second's start-up (a few seconds)
+LONG_ITERS = 120  # the first run must outlast the second's start-up (a few seconds): 40
+# iterations of these settings now train in about 3.7 s, which a loaded machine's start-up can
+# outlast; 120 take about 11 s
 CELL_ITERS = 20
 
 
